@@ -1,0 +1,141 @@
+"""What every command shares: option parsing, the bad-input rule, JSON output and progress."""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import typer
+from rich.console import Console
+
+from planner.errors import MicrobotError
+
+err = Console(stderr=True, highlight=False)
+out = Console(highlight=False)
+
+
+def fail(message: str) -> None:
+    raise MicrobotError(message)
+
+
+def parse_vector(text: Optional[str], option: str, size: int = 3) -> Optional[tuple[float, ...]]:
+    """``"x,y,z"`` → a tuple of ``size`` finite floats, or a clear error naming the option."""
+    if text is None:
+        return None
+    parts = [p.strip() for p in str(text).split(",")]
+    example = ",".join(["0"] * size)
+    if len(parts) != size:
+        fail(f"{option}: expected {size} comma-separated numbers like {example}, got {text!r}")
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        fail(f"{option}: expected {size} comma-separated numbers like {example}, got {text!r}")
+    if not all(math.isfinite(v) for v in values):
+        fail(f"{option}: numbers must be finite, got {text!r}")
+    return values
+
+
+def check_positive(value: Optional[float], option: str, allow_zero: bool = False) -> None:
+    if value is None:
+        return
+    if (value < 0) if allow_zero else (value <= 0):
+        bound = ">= 0" if allow_zero else "> 0"
+        fail(f"{option}: must be {bound} (got {value})")
+
+
+def check_writable_dir(path: Optional[Path], option: str = "--out") -> None:
+    """Fail before any work when an output folder could not be created or written."""
+    if path is None:
+        return
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        fail(f"{option} {path}: exists and is not a folder")
+    probe = path
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        fail(f"{option} {path}: cannot write there ({probe} is not writable)")
+
+
+def check_writable_file(path: Optional[Path], option: str) -> None:
+    if path is None:
+        return
+    path = Path(path)
+    if path.is_dir():
+        fail(f"{option} {path}: is a folder; give a file name")
+    check_writable_dir(path.parent if str(path.parent) else Path("."), option)
+
+
+def emit(result: dict, as_json: bool, render: Callable[[dict], None]) -> None:
+    """Print the result: one JSON object on stdout with ``--json``, else a human view."""
+    if as_json:
+        sys.stdout.write(json.dumps(_jsonable(result), allow_nan=False) + "\n")
+        sys.stdout.flush()
+    else:
+        render(result)
+
+
+def _jsonable(value: Any) -> Any:
+    """JSON has no NaN or infinity: those become null."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if hasattr(value, "item") and callable(value.item):  # numpy scalars
+        return _jsonable(value.item())
+    return value
+
+
+def command(fn: Callable) -> Callable:
+    """Wrap a command: user errors → one line on stderr and exit 2; no tracebacks."""
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except MicrobotError as exc:
+            err.print(f"[bold red]error:[/] {exc}", soft_wrap=True)
+            raise typer.Exit(2)
+        except MemoryError:
+            err.print("[bold red]error:[/] out of memory: try a coarser --spacing or a smaller "
+                      "scene", soft_wrap=True)
+            raise typer.Exit(2)
+        except KeyboardInterrupt:
+            err.print("interrupted")
+            raise typer.Exit(130)
+        except (typer.Exit, typer.Abort, SystemExit):
+            raise
+        except Exception as exc:  # a bug in microbot, not the user's input
+            if os.environ.get("MICROBOT_DEBUG"):
+                raise
+            err.print(f"[bold red]internal error:[/] {type(exc).__name__}: {exc} "
+                      "(set MICROBOT_DEBUG=1 for a traceback)", soft_wrap=True)
+            raise typer.Exit(1)
+
+    return wrapper
+
+
+def progress(transient: bool = True, disable: Optional[bool] = None):
+    """A rich progress bar on stderr, shown only when stderr is a terminal."""
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                               TimeElapsedColumn, TimeRemainingColumn)
+
+    if disable is None:
+        disable = not err.is_terminal
+    return Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TimeElapsedColumn(), TimeRemainingColumn(), console=err, transient=transient,
+        disable=disable,
+    )
+
+
+# Options shared by several commands, with the help text users see.
+VESSEL_HELP = "Scene file (YAML, SPEC §9): vessel, cells, flow, robot, start, target."
+JSON_HELP = "Print exactly one JSON object on stdout and nothing else there."

@@ -1,0 +1,32 @@
+"""The microbot command line (Typer). Each command lives in cli/commands/ and calls the library."""
+
+from __future__ import annotations
+
+import typer
+
+from cli.commands.scene import scene
+from cli.commands.simulate import simulate
+
+app = typer.Typer(
+    name="microbot",
+    help=(
+        "Hierarchical planning for a self-propelled microrobot in 3D blood vessels crowded "
+        "with red blood cells (Yang, Bevan & Li, Adv. Intell. Syst. 2022).\n\n"
+        "Units everywhere: length a = robot radius = 0.5 µm; time τ = 1/D_r ≈ 2.04 s; "
+        "speed a/τ. Every command takes --json; bad input exits with code 2."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    rich_markup_mode=None,
+)
+app.command("scene")(scene)
+app.command("simulate")(simulate)
+
+
+def main() -> None:  # pragma: no cover - console entry point
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()

@@ -1,0 +1,37 @@
+"""Loading a scene for a command: the file, the option overrides, then the world."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+from planner.config import SceneSpec, load_scene
+from planner.geometry.world import World
+
+
+def scene_with_overrides(
+    vessel: Path,
+    start: Optional[tuple] = None,
+    target: Optional[tuple] = None,
+) -> SceneSpec:
+    spec = load_scene(vessel)
+    changes = {}
+    if start is not None:
+        changes["start"] = tuple(start)
+    if target is not None:
+        changes["target"] = tuple(target)
+    return spec.with_overrides(**changes) if changes else spec
+
+
+def build_world(spec: SceneSpec) -> World:
+    """Place the cells (with a progress bar on long placements) and index them."""
+    from cli.common import progress
+
+    if spec.rbc.volume_fraction <= 0 or spec.vessel.kind == "free":
+        return World.from_scene(spec)
+    with progress() as bar:
+        task = bar.add_task("placing cells", total=100)
+        world = World.from_scene(
+            spec, progress=lambda f: bar.update(task, completed=round(100 * f))
+        )
+    return world

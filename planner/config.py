@@ -1,0 +1,423 @@
+"""Scene files: the YAML contract of SPEC §9, validated, with every default filled in.
+
+All lengths are in units of the robot radius a, speeds in a/τ and times in τ (τ = 1/D_r).
+
+A scene file has the blocks ``vessel`` (required), ``rbc``, ``flow``, ``robot``, ``start`` and
+``target``. Unknown keys, values of the wrong type or sign and impossible combinations are
+rejected with a :class:`~planner.errors.SceneError` whose message starts with the key, e.g.
+``vessel.radius: must be > 0 (got -3)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal, Optional
+
+import yaml
+from pydantic import BaseModel, ConfigDict, ValidationError, field_validator
+from pydantic.functional_validators import BeforeValidator
+from typing_extensions import Annotated
+
+from planner.errors import SceneError
+
+# ---------------------------------------------------------------------------------------------
+# Strict scalar types: YAML happily turns `radius: yes` into True and `radius: "5"` into a
+# string; a scene file with either is a mistake, not something to coerce.
+
+
+def _real(value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"expected a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"expected a finite number, got {value!r}")
+    return value
+
+
+def _integer(value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"expected a whole number, got {value!r}")
+    if isinstance(value, float) and not value.is_integer():
+        raise ValueError(f"expected a whole number, got {value!r}")
+    return int(value)
+
+
+def _boolean(value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"expected true or false, got {value!r}")
+    return value
+
+
+def _vector3(value: Any) -> tuple[float, float, float]:
+    if not isinstance(value, (list, tuple)) or len(value) != 3:
+        raise ValueError(f"expected a list of three numbers [x, y, z], got {value!r}")
+    return tuple(_real(v) for v in value)  # type: ignore[return-value]
+
+
+Real = Annotated[float, BeforeValidator(_real)]
+Integer = Annotated[int, BeforeValidator(_integer)]
+Boolean = Annotated[bool, BeforeValidator(_boolean)]
+Vector3 = Annotated[tuple[float, float, float], BeforeValidator(_vector3)]
+
+
+def _positive(name: str, value: Optional[float]) -> None:
+    if value is not None and value <= 0:
+        raise SceneError(f"{name}: must be > 0 (got {value:g})")
+
+
+class _Block(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class _VesselBlock(_Block):
+    kind: Literal["free", "straight", "curved"]
+    radius: Optional[Real] = None
+    length: Optional[Real] = None
+    k1: Optional[Real] = None
+    k2: Optional[Real] = None
+    r0: Optional[Real] = None
+    r1: Optional[Real] = None
+    r_avg: Optional[Real] = None
+
+
+class _RbcBlock(_Block):
+    volume_fraction: Real = 0.0
+    scale: tuple[Real, Real] = (1.5, 2.0)
+    seed: Integer = 0
+
+    @field_validator("scale", mode="before")
+    @classmethod
+    def _scale_pair(cls, value: Any) -> Any:
+        if not isinstance(value, (list, tuple)) or len(value) != 2:
+            raise ValueError(f"expected [min, max], got {value!r}")
+        return value
+
+
+class _FlowBlock(_Block):
+    kind: Literal["none", "uniform", "poiseuille"] = "none"
+    velocity: Optional[Vector3] = None
+    max_speed: Optional[Real] = None
+
+
+class _RobotBlock(_Block):
+    v_sp: Real = 100.0
+    r_vw: Real = 1.0
+    d_t: Real = 4.0 / 3.0
+    d_r: Real = 1.0
+    control_dt: Real = 0.02
+    substeps: Integer = 100
+    noise: Boolean = True
+
+
+class _SceneFile(_Block):
+    vessel: _VesselBlock
+    rbc: Optional[_RbcBlock] = None
+    flow: Optional[_FlowBlock] = None
+    robot: Optional[_RobotBlock] = None
+    start: Optional[Vector3] = None
+    target: Optional[Vector3] = None
+
+
+# ---------------------------------------------------------------------------------------------
+# Resolved specs: plain frozen dataclasses with every value filled in.
+
+VESSEL_KEYS = {
+    "free": (),
+    "straight": ("radius", "length"),
+    "curved": ("length", "k1", "k2", "r0", "r1", "r_avg"),
+}
+VESSEL_DEFAULTS = {
+    "radius": 50.0,
+    "length": 500.0,
+    "k1": 0.05,
+    "k2": 0.02,
+    "r0": 10.0,
+    "r1": 15.0,
+    "r_avg": 25.0,
+}
+
+
+@dataclass(frozen=True)
+class VesselSpec:
+    """Vessel geometry (SPEC §2). Unused fields keep their defaults and are ignored."""
+
+    kind: str
+    radius: float = 50.0
+    length: float = 500.0
+    k1: float = 0.05
+    k2: float = 0.02
+    r0: float = 10.0
+    r1: float = 15.0
+    r_avg: float = 25.0
+
+    def as_yaml(self) -> dict:
+        out: dict[str, Any] = {"kind": self.kind}
+        for key in VESSEL_KEYS[self.kind]:
+            out[key] = getattr(self, key)
+        return out
+
+
+@dataclass(frozen=True)
+class RbcSpec:
+    """Red-blood-cell population: target volume fraction, scale range, placement seed."""
+
+    volume_fraction: float = 0.0
+    scale: tuple[float, float] = (1.5, 2.0)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class FlowSpec:
+    """Background flow u(r): none, uniform (``velocity``, a/τ) or Poiseuille (``max_speed``).
+
+    ``max_speed`` is the signed centreline speed along the axis tangent (+z): a negative value
+    flows toward z = 0.
+    """
+
+    kind: str = "none"
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    max_speed: float = 0.0
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    """Robot and integration parameters of Eq. 1 (SPEC §1)."""
+
+    v_sp: float = 100.0
+    r_vw: float = 1.0
+    d_t: float = 4.0 / 3.0
+    d_r: float = 1.0
+    control_dt: float = 0.02
+    substeps: int = 100
+    noise: bool = True
+
+    @property
+    def w_max(self) -> float:
+        """Largest turn rate, rad/τ: the tightest turn has radius r_vw."""
+        return self.v_sp / self.r_vw
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """A whole scene: everything needed to rebuild the world and the run, as plain values."""
+
+    vessel: VesselSpec
+    rbc: RbcSpec = field(default_factory=RbcSpec)
+    flow: FlowSpec = field(default_factory=FlowSpec)
+    robot: RobotSpec = field(default_factory=RobotSpec)
+    start: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    target: tuple[float, float, float] = (0.0, 0.0, 499.0)
+
+    def with_overrides(self, **changes: Any) -> "SceneSpec":
+        """A copy with top-level fields replaced (``start``, ``target``, ``robot``...)."""
+        return replace(self, **changes)
+
+    def as_yaml(self) -> dict:
+        """The scene as a YAML-ready dict that :func:`parse_scene` reads back to an equal spec."""
+        out: dict[str, Any] = {"vessel": self.vessel.as_yaml()}
+        if self.vessel.kind != "free":
+            out["rbc"] = {
+                "volume_fraction": self.rbc.volume_fraction,
+                "scale": list(self.rbc.scale),
+                "seed": self.rbc.seed,
+            }
+        flow: dict[str, Any] = {"kind": self.flow.kind}
+        if self.flow.kind == "uniform":
+            flow["velocity"] = list(self.flow.velocity)
+        elif self.flow.kind == "poiseuille":
+            flow["max_speed"] = self.flow.max_speed
+        out["flow"] = flow
+        out["robot"] = dict(vars(self.robot))
+        out["start"] = list(self.start)
+        out["target"] = list(self.target)
+        return out
+
+
+def default_endpoints(vessel: VesselSpec) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Default start and target: the vessel axis 1 a inside each end; free space: origin to
+    (30, 30, 30), one of the eight free-space targets of SPEC §8."""
+    if vessel.kind == "free":
+        return (0.0, 0.0, 0.0), (30.0, 30.0, 30.0)
+    z0, z1 = 1.0, vessel.length - 1.0
+    if vessel.kind == "straight":
+        return (0.0, 0.0, z0), (0.0, 0.0, z1)
+    return (
+        (0.0, vessel.r1 * math.cos(vessel.k1 * z0), z0),
+        (0.0, vessel.r1 * math.cos(vessel.k1 * z1), z1),
+    )
+
+
+def _resolve_vessel(block: _VesselBlock) -> VesselSpec:
+    allowed = VESSEL_KEYS[block.kind]
+    given = {k: v for k, v in block.model_dump().items() if k != "kind" and v is not None}
+    for key in given:
+        if key not in allowed:
+            keys = ", ".join(("kind",) + allowed)
+            raise SceneError(
+                f"vessel.{key}: not a key of a {block.kind} vessel (its keys: {keys})"
+            )
+    values = {k: given.get(k, VESSEL_DEFAULTS[k]) for k in allowed}
+    spec = VesselSpec(kind=block.kind, **values)
+    if block.kind == "straight":
+        _positive("vessel.radius", spec.radius)
+        if spec.radius <= 1.0:
+            raise SceneError(
+                f"vessel.radius: must exceed the robot's 1 a clearance (got {spec.radius:g})"
+            )
+    if block.kind in ("straight", "curved"):
+        _positive("vessel.length", spec.length)
+        if spec.length <= 2.0:
+            raise SceneError(f"vessel.length: must exceed 2 a (got {spec.length:g})")
+    if block.kind == "curved":
+        _positive("vessel.r_avg", spec.r_avg)
+        for key in ("k1", "k2", "r0", "r1"):
+            if getattr(spec, key) < 0:
+                raise SceneError(f"vessel.{key}: must be >= 0 (got {getattr(spec, key):g})")
+        if spec.r_avg - spec.r0 <= 1.0:
+            raise SceneError(
+                f"vessel.r0: the section radius r0 cos(k2 z) + r_avg can fall to "
+                f"{spec.r_avg - spec.r0:g}, inside the robot's 1 a clearance; "
+                f"keep r0 < r_avg - 1 (r_avg is {spec.r_avg:g})"
+            )
+    return spec
+
+
+def _resolve_rbc(block: Optional[_RbcBlock], vessel: VesselSpec) -> RbcSpec:
+    if block is None:
+        return RbcSpec()
+    spec = RbcSpec(block.volume_fraction, (block.scale[0], block.scale[1]), block.seed)
+    if not 0.0 <= spec.volume_fraction < 1.0:
+        raise SceneError(
+            f"rbc.volume_fraction: must be in [0, 1) (got {spec.volume_fraction:g}); "
+            "0.10 means 10 % of the vessel volume"
+        )
+    lo, hi = spec.scale
+    if lo <= 0 or hi < lo:
+        raise SceneError(f"rbc.scale: expected 0 < min <= max (got [{lo:g}, {hi:g}])")
+    if spec.seed < 0:
+        raise SceneError(f"rbc.seed: must be >= 0 (got {spec.seed})")
+    if vessel.kind == "free" and spec.volume_fraction > 0:
+        raise SceneError(
+            "rbc.volume_fraction: free space holds no cells; use a straight or curved vessel"
+        )
+    return spec
+
+
+def _resolve_flow(block: Optional[_FlowBlock], vessel: VesselSpec) -> FlowSpec:
+    if block is None:
+        return FlowSpec()
+    if block.kind != "uniform" and block.velocity is not None:
+        raise SceneError(f"flow.velocity: only a uniform flow takes a velocity (kind is {block.kind})")
+    if block.kind != "poiseuille" and block.max_speed is not None:
+        raise SceneError(
+            f"flow.max_speed: only a poiseuille flow takes max_speed (kind is {block.kind})"
+        )
+    if block.kind == "uniform":
+        if block.velocity is None:
+            raise SceneError("flow.velocity: a uniform flow needs velocity: [ux, uy, uz]")
+        return FlowSpec("uniform", tuple(block.velocity))  # type: ignore[arg-type]
+    if block.kind == "poiseuille":
+        if vessel.kind == "free":
+            raise SceneError("flow.kind: a poiseuille flow needs a vessel; free space has none")
+        if block.max_speed is None:
+            raise SceneError("flow.max_speed: a poiseuille flow needs max_speed (a/τ)")
+        return FlowSpec("poiseuille", max_speed=block.max_speed)
+    return FlowSpec()
+
+
+def _resolve_robot(block: Optional[_RobotBlock]) -> RobotSpec:
+    if block is None:
+        return RobotSpec()
+    spec = RobotSpec(**block.model_dump())
+    if spec.v_sp < 0:
+        raise SceneError(f"robot.v_sp: must be >= 0 (got {spec.v_sp:g})")
+    for key in ("r_vw", "control_dt"):
+        _positive(f"robot.{key}", getattr(spec, key))
+    if spec.substeps <= 0:
+        raise SceneError(f"robot.substeps: must be a whole number > 0 (got {spec.substeps})")
+    for key in ("d_t", "d_r"):
+        if getattr(spec, key) < 0:
+            raise SceneError(f"robot.{key}: must be >= 0 (got {getattr(spec, key):g})")
+    return spec
+
+
+def _describe(error: dict) -> str:
+    loc = ".".join(str(p) for p in error["loc"] if not str(p).startswith("function-"))
+    kind = error["type"]
+    if kind == "extra_forbidden":
+        return f"{loc}: unknown key"
+    if kind == "missing":
+        return f"{loc}: required key is missing"
+    message = error["msg"]
+    if message.startswith("Value error, "):
+        message = message[len("Value error, ") :]
+    if kind == "literal_error":
+        message = f"{message} (got {error['input']!r})"
+    if kind in ("model_type", "dict_type"):
+        message = f"expected a mapping of keys, got {error['input']!r}"
+    return f"{loc}: {message}"
+
+
+def parse_scene(data: Any, source: str = "scene") -> SceneSpec:
+    """Validate a scene dict (as loaded from YAML) and fill in every default.
+
+    Parameters
+    ----------
+    data : Any
+        The parsed YAML document.
+    source : str
+        Name used in error messages (usually the file path).
+
+    Raises
+    ------
+    SceneError
+        With a one-line message that starts with the offending key.
+    """
+    if not isinstance(data, dict):
+        raise SceneError(f"{source}: a scene file is a mapping with at least a 'vessel' block")
+    try:
+        raw = _SceneFile.model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        raise SceneError(f"{source}: {_describe(first)}") from None
+    try:
+        vessel = _resolve_vessel(raw.vessel)
+        rbc = _resolve_rbc(raw.rbc, vessel)
+        flow = _resolve_flow(raw.flow, vessel)
+        robot = _resolve_robot(raw.robot)
+    except SceneError as exc:
+        raise SceneError(f"{source}: {exc}") from None
+    start, target = default_endpoints(vessel)
+    return SceneSpec(
+        vessel=vessel,
+        rbc=rbc,
+        flow=flow,
+        robot=robot,
+        start=tuple(raw.start) if raw.start is not None else start,  # type: ignore[arg-type]
+        target=tuple(raw.target) if raw.target is not None else target,  # type: ignore[arg-type]
+    )
+
+
+def load_scene(path: str | Path) -> SceneSpec:
+    """Read and validate a scene YAML file (SPEC §9)."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise SceneError(f"{path}: no such scene file") from None
+    except IsADirectoryError:
+        raise SceneError(f"{path}: is a folder, not a scene file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(f"{path}: cannot be read ({exc.__class__.__name__})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        problem = getattr(exc, "problem", None) or "malformed YAML"
+        raise SceneError(f"{path}: not valid YAML{where}: {problem}") from None
+    if data is None:
+        raise SceneError(f"{path}: the file is empty; a scene needs at least a 'vessel' block")
+    return parse_scene(data, source=str(path))

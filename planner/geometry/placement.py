@@ -1,0 +1,160 @@
+"""Random sequential placement of non-overlapping cells to a volume fraction (SPEC §2).
+
+Candidates (scale ``s ~ U[lo, hi]``, a uniformly random axis, a centre uniform in the vessel)
+are drawn in batches; a candidate is kept when its whole surface lies inside the vessel, it
+keeps a small gap from every cell kept so far, it leaves the ``keep_clear`` robot positions
+free, and it does not push the volume fraction past the target's upper tolerance. Placement
+stops once ``Σ V_cell / V_vessel`` is within ±0.5 percentage points of the target.
+
+The result depends only on the vessel and the ``rbc`` block (seed included), so the same
+scene file always yields the same cells.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+import numpy as np
+
+from planner.config import RbcSpec
+from planner.errors import PlacementError
+from planner.geometry.rbc import (
+    Cells,
+    bounding_radius,
+    cell_volume,
+    orthonormal_basis,
+    surface_template,
+)
+from planner.geometry.vessel import Vessel
+
+#: Minimum surface gap between two cells, a: keeps cells from touching.
+CELL_GAP = 0.3
+#: Half-width of the accepted volume-fraction window (0.5 percentage points).
+FRACTION_TOLERANCE = 0.005
+#: Extra margin around each keep-clear robot position beyond the inflated shape, a.
+KEEP_CLEAR_MARGIN = 1.0
+
+_TEMPLATE = surface_template(n_angle=64, n_radial=12, n_height=5)
+
+
+def random_unit_vectors(rng: np.random.Generator, n: int) -> np.ndarray:
+    """n directions uniform on the sphere, shape (n, 3)."""
+    v = rng.standard_normal((n, 3))
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def _surface_points(centers, axes, scales) -> np.ndarray:
+    """Template surface points placed on each cell, shape (M, K, 3)."""
+    u, v = orthonormal_basis(axes)
+    rot = np.stack([u, v, axes], axis=2)  # (M, 3, 3), columns are the cell frame
+    return np.einsum("mij,kj->mki", rot, _TEMPLATE) * scales[:, None, None] + centers[:, None]
+
+
+def _inside_shape(points, center, axis, scale, margin) -> np.ndarray:
+    """Points (..., 3) inside one cell's approximate shape grown by ``margin``."""
+    rel = points - center
+    h = rel @ axis
+    rho = np.sqrt(np.maximum((rel * rel).sum(axis=-1) - h * h, 0.0))
+    return (rho < 4.0 * scale + margin) & (np.abs(h) < 0.5 * scale + 0.2 * rho + margin)
+
+
+def place_cells(
+    vessel: Vessel,
+    rbc: RbcSpec,
+    keep_clear: Optional[np.ndarray] = None,
+    progress: Optional[Callable[[float], None]] = None,
+    batch: int = 128,
+) -> Cells:
+    """Place cells in ``vessel`` to ``rbc.volume_fraction`` (reproducible from ``rbc.seed``).
+
+    Parameters
+    ----------
+    vessel : Vessel
+    rbc : RbcSpec
+    keep_clear : ndarray, shape (K, 3), optional
+        Robot positions no inflated cell may cover (with a further 1 a margin).
+    progress : callable, optional
+        Called with the fraction of the target volume placed so far, in [0, 1].
+
+    Raises
+    ------
+    PlacementError
+        When the fraction cannot be reached; the message says what was reached.
+    """
+    if vessel.is_free or rbc.volume_fraction <= 0:
+        return Cells.empty()
+    rng = np.random.default_rng(rbc.seed)
+    volume = vessel.volume
+    target = rbc.volume_fraction * volume
+    tol = FRACTION_TOLERANCE * volume
+    lo_s, hi_s = rbc.scale
+    box_lo, box_hi = vessel.bounds()
+    clear = None if keep_clear is None else np.asarray(keep_clear, dtype=float).reshape(-1, 3)
+
+    mean_volume = float(cell_volume(np.linspace(lo_s, hi_s, 101)).mean())
+    capacity = int(target / cell_volume(lo_s) + 16)
+    centers = np.empty((capacity, 3))
+    axes = np.empty((capacity, 3))
+    scales = np.empty(capacity)
+    bound = np.empty(capacity)
+    count = 0
+    placed = 0.0
+    misses = 0
+    max_misses = 4000 + int(20 * target / mean_volume)
+    # Aim at the target itself, not the bottom of the window: stop within half the smallest
+    # cell's volume of it (never looser than the tolerance).
+    enough = target - min(tol, 0.5 * float(cell_volume(lo_s)))
+
+    while placed < enough:
+        s = rng.uniform(lo_s, hi_s, batch)
+        n = random_unit_vectors(rng, batch)
+        c = rng.uniform(box_lo, box_hi, (batch, 3))
+        v = cell_volume(s)
+        ok = vessel.inside(c)
+        surf = _surface_points(c[ok], n[ok], s[ok])
+        inside = np.zeros(batch, dtype=bool)
+        inside[ok] = vessel.inside(surf).all(axis=1)
+        for q in range(batch):
+            if not inside[q] or placed + v[q] > target + tol:
+                misses += 1
+                continue
+            if clear is not None and _inside_shape(
+                clear, c[q], n[q], s[q], 1.0 + KEEP_CLEAR_MARGIN
+            ).any():
+                misses += 1
+                continue
+            b = bounding_radius(s[q], inflate=0.0)
+            if count:
+                d = np.linalg.norm(centers[:count] - c[q], axis=1)
+                near = np.nonzero(d < bound[:count] + b + CELL_GAP)[0]
+            else:
+                near = np.zeros(0, dtype=int)
+            if near.size and _overlaps(c[q], n[q], s[q], centers[near], axes[near], scales[near]):
+                misses += 1
+                continue
+            centers[count], axes[count], scales[count], bound[count] = c[q], n[q], s[q], b
+            count += 1
+            placed += v[q]
+            misses = 0
+            if progress is not None:
+                progress(min(1.0, placed / target))
+            if placed >= enough or count == capacity:
+                break
+        if misses > max_misses:
+            reached = placed / volume
+            raise PlacementError(
+                f"rbc.volume_fraction: could place only {count} cells, reaching "
+                f"{100 * reached:.2f} % of the vessel volume instead of "
+                f"{100 * rbc.volume_fraction:.2f} % ± 0.5; lower the fraction or the cell scale"
+            )
+    return Cells(centers[:count].copy(), axes[:count].copy(), scales[:count].copy())
+
+
+def _overlaps(center, axis, scale, centers, axes, scales) -> bool:
+    """Whether a candidate cell comes within CELL_GAP of any of the given cells."""
+    mine = _surface_points(center[None], axis[None], np.array([scale]))[0]  # (K, 3)
+    theirs = _surface_points(centers, axes, scales)  # (J, K, 3)
+    for j in range(len(scales)):
+        if _inside_shape(mine, centers[j], axes[j], scales[j], CELL_GAP).any():
+            return True
+    return bool(_inside_shape(theirs, center, axis, scale, CELL_GAP).any())

@@ -1,0 +1,215 @@
+"""Red blood cells: the approximate shape used for physics and the exact one used for pictures.
+
+**Approximate shape** (SI Fig. S2, [impl]). In a cell's own frame — unit axis ``n``, ``rho``
+the distance from that axis, ``h`` the signed height along it — a cell of scale ``s`` is
+
+    rho <= 4 s   and   |h| <= 0.5 s + 0.2 rho
+
+a disc 8 s across, 1 s thick at the centre and 2.6 s at the rim (two truncated cones glued at
+their tops). Its volume is ``2π s³ (8 + 25.6/3) ≈ 103.9 s³``. A robot of radius 1 a collides
+with it when its centre has ``rho < 4 s + 1`` and ``|h| < 0.5 s + 0.2 rho + 1``.
+
+**Exact shape**: the Evans–Fung biconcave profile, half-thickness
+
+    z(r) = 0.5 sqrt(1 - x²) (C0 + C2 x² + C4 x⁴),   x = r / R0,
+
+with R0 = 3.91, C0 = 0.81, C2 = 7.83, C4 = -4.39 (µm), scaled so that its diameter is 8 s.
+
+Lengths are in a.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Volume of the approximate shape per s³, a³.
+SHAPE_VOLUME = 2.0 * np.pi * (8.0 + 25.6 / 3.0)
+
+# Evans–Fung constants in µm (diameter 2 R0 = 7.82 µm).
+_EF_R0, _EF_C0, _EF_C2, _EF_C4 = 3.91, 0.81, 7.83, -4.39
+
+
+def bounding_radius(scale: np.ndarray, inflate: float = 1.0) -> np.ndarray:
+    """Radius of a sphere about the centre that holds the (inflated) approximate shape, a."""
+    scale = np.asarray(scale, dtype=float)
+    rho = 4.0 * scale + inflate
+    h = 0.5 * scale + 0.2 * rho + inflate
+    return np.sqrt(rho**2 + h**2)
+
+
+def cell_volume(scale: np.ndarray) -> np.ndarray:
+    """Volume of the approximate shape, a³."""
+    return SHAPE_VOLUME * np.asarray(scale, dtype=float) ** 3
+
+
+def orthonormal_basis(axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Two unit vectors (u, v) completing each unit axis n to a right-handed frame (u, v, n).
+
+    Parameters
+    ----------
+    axes : ndarray, shape (M, 3)
+        Unit axes.
+
+    Returns
+    -------
+    u, v : ndarray, shape (M, 3)
+    """
+    axes = np.asarray(axes, dtype=float)
+    ref = np.where(np.abs(axes[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    u = np.cross(axes, ref)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(axes, u)
+    return u, v
+
+
+@dataclass(frozen=True)
+class Cells:
+    """A population of cells.
+
+    Attributes
+    ----------
+    centers : ndarray, shape (M, 3)
+        Cell centres, a.
+    axes : ndarray, shape (M, 3)
+        Unit symmetry axes.
+    scales : ndarray, shape (M,)
+        Scale s of each cell (diameter 8 s), a.
+    """
+
+    centers: np.ndarray
+    axes: np.ndarray
+    scales: np.ndarray
+
+    @staticmethod
+    def empty() -> "Cells":
+        return Cells(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+
+    def __len__(self) -> int:
+        return int(self.scales.shape[0])
+
+    @property
+    def volumes(self) -> np.ndarray:
+        """Volume of each cell, a³, shape (M,)."""
+        return cell_volume(self.scales)
+
+    def contains(self, points: np.ndarray, inflate: bool = False) -> np.ndarray:
+        """Reference (brute-force) test: which points lie in any cell.
+
+        ``inflate=True`` tests robot centres against the collision shape. This is the slow,
+        obviously-correct version the compiled kernels are tested against.
+
+        Parameters
+        ----------
+        points : ndarray, shape (P, 3)
+
+        Returns
+        -------
+        ndarray of bool, shape (P,)
+        """
+        points = np.asarray(points, dtype=float).reshape(-1, 3)
+        hit = np.zeros(len(points), dtype=bool)
+        for c, n, s in zip(self.centers, self.axes, self.scales):
+            rel = points - c
+            h = rel @ n
+            rho = np.sqrt(np.maximum((rel**2).sum(axis=1) - h**2, 0.0))
+            if inflate:
+                hit |= (rho < 4 * s + 1) & (np.abs(h) < 0.5 * s + 0.2 * rho + 1)
+            else:
+                hit |= (rho <= 4 * s) & (np.abs(h) <= 0.5 * s + 0.2 * rho)
+        return hit
+
+    def as_records(self) -> list[dict]:
+        """The cells as JSON-ready dicts with ``center``, ``axis`` and ``scale``."""
+        return [
+            {"center": [float(x) for x in c], "axis": [float(x) for x in n], "scale": float(s)}
+            for c, n, s in zip(self.centers, self.axes, self.scales)
+        ]
+
+
+def surface_template(n_angle: int = 48, n_radial: int = 10, n_height: int = 4) -> np.ndarray:
+    """Points on the surface of the approximate shape for s = 1, in the cell frame (u, v, n).
+
+    Used by placement to test cell-cell overlap. Shape (K, 3).
+    """
+    theta = np.linspace(0.0, 2 * np.pi, n_angle, endpoint=False)
+    rim_h = np.linspace(-1.3, 1.3, n_height)
+    ring = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    rim = np.concatenate([np.column_stack([4.0 * ring, np.full(n_angle, h)]) for h in rim_h])
+    faces = []
+    for rho in np.linspace(0.0, 4.0, n_radial):
+        count = max(1, int(round(n_angle * rho / 4.0)))
+        t = np.linspace(0.0, 2 * np.pi, count, endpoint=False)
+        disc = np.column_stack([rho * np.cos(t), rho * np.sin(t)])
+        h = 0.5 + 0.2 * rho
+        faces.append(np.column_stack([disc, np.full(count, h)]))
+        faces.append(np.column_stack([disc, np.full(count, -h)]))
+    return np.concatenate([rim] + faces)
+
+
+def evans_fung_half_thickness(r: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """Half-thickness of the exact biconcave shape at distance r from its axis, a."""
+    stretch = 4.0 * scale / _EF_R0  # a per µm of the reference cell
+    x2 = np.clip((np.asarray(r, dtype=float) / (4.0 * scale)) ** 2, 0.0, 1.0)
+    return 0.5 * stretch * np.sqrt(1.0 - x2) * (_EF_C0 + _EF_C2 * x2 + _EF_C4 * x2**2)
+
+
+def evans_fung_mesh(scale: float = 1.0, n_radial: int = 16, n_angle: int = 32):
+    """Watertight trimesh of the exact biconcave cell, axis along +z, centred at the origin.
+
+    The profile is sampled more densely near the rim, where it turns fastest.
+    """
+    import trimesh
+
+    radius = 4.0 * scale
+    # Radii from the axis to the rim, clustered toward the rim (sin spacing).
+    r = radius * np.sin(np.linspace(0.0, np.pi / 2, n_radial + 1))
+    z = evans_fung_half_thickness(r, scale)
+    theta = np.linspace(0.0, 2 * np.pi, n_angle, endpoint=False)
+    # Vertices: top pole, top rings (r[1..n-1]), rim ring (r[n], z=0), bottom rings, bottom pole.
+    verts = [[0.0, 0.0, z[0]]]
+    for k in range(1, n_radial):
+        verts += [[r[k] * np.cos(t), r[k] * np.sin(t), z[k]] for t in theta]
+    verts += [[radius * np.cos(t), radius * np.sin(t), 0.0] for t in theta]
+    for k in range(n_radial - 1, 0, -1):
+        verts += [[r[k] * np.cos(t), r[k] * np.sin(t), -z[k]] for t in theta]
+    verts.append([0.0, 0.0, -z[0]])
+    verts = np.asarray(verts)
+    n_rings = 2 * (n_radial - 1) + 1
+    faces = []
+    ring = lambda i: 1 + i * n_angle  # noqa: E731 - first vertex of ring i
+    for j in range(n_angle):
+        faces.append([0, ring(0) + j, ring(0) + (j + 1) % n_angle])
+    for i in range(n_rings - 1):
+        for j in range(n_angle):
+            a, b = ring(i) + j, ring(i) + (j + 1) % n_angle
+            c, d = ring(i + 1) + j, ring(i + 1) + (j + 1) % n_angle
+            faces += [[a, c, b], [b, c, d]]
+    bottom = len(verts) - 1
+    last = ring(n_rings - 1)
+    for j in range(n_angle):
+        faces.append([bottom, last + (j + 1) % n_angle, last + j])
+    mesh = trimesh.Trimesh(vertices=verts, faces=np.asarray(faces), process=True)
+    mesh.fix_normals()
+    return mesh
+
+
+def cells_mesh(cells: Cells, n_radial: int = 10, n_angle: int = 24):
+    """All cells as one trimesh of exact biconcave shapes, placed and oriented."""
+    import trimesh
+
+    if len(cells) == 0:
+        return trimesh.Trimesh()
+    template = evans_fung_mesh(1.0, n_radial, n_angle)
+    u, v = orthonormal_basis(cells.axes)
+    rot = np.stack([u, v, cells.axes], axis=2)  # columns: local x, y, z in world coordinates
+    local = template.vertices  # (V, 3)
+    world = (
+        np.einsum("mij,vj->mvi", rot, local) * cells.scales[:, None, None]
+        + cells.centers[:, None, :]
+    )
+    faces = template.faces[None, :, :] + (np.arange(len(cells)) * len(local))[:, None, None]
+    return trimesh.Trimesh(
+        vertices=world.reshape(-1, 3), faces=faces.reshape(-1, 3), process=False
+    )

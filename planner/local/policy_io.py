@@ -1,0 +1,160 @@
+"""Policy files: the actor's weights as safetensors plus the metadata needed to use them.
+
+Safetensors holds only tensors and a JSON header, so reading a policy can never run code.
+Training checkpoints (``.pt``) are read with ``torch.load(weights_only=True)``, which refuses
+anything but tensors and plain containers.
+
+Metadata (all strings): ``format = microbot-policy``, ``network`` (JSON of
+:class:`~planner.local.networks.NetworkConfig`), ``sensor_pixel`` (a), ``v_sp`` and
+``w_max`` (the robot the policy was trained for, a/τ and rad/τ), ``success_radius`` (a),
+plus free-form training facts.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from planner.errors import ModelError
+from planner.local.networks import Actor, NetworkConfig
+
+FORMAT = "microbot-policy"
+DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "policy.safetensors"
+
+
+@dataclass
+class Policy:
+    """A loaded actor and what it was trained for."""
+
+    actor: Actor
+    sensor_pixel: float
+    v_sp: float
+    w_max: float
+    success_radius: float
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def network(self) -> NetworkConfig:
+        return self.actor.cfg
+
+
+def save_policy(path: str | Path, actor: Actor, sensor_pixel: float, v_sp: float,
+                w_max: float, success_radius: float, info: dict[str, Any] | None = None) -> None:
+    """Write an actor as a policy file, atomically."""
+    from safetensors.torch import save_file
+
+    from planner.io.atomic import atomic_path
+
+    meta = {
+        "format": FORMAT,
+        "network": json.dumps(actor.cfg.as_dict()),
+        "sensor_pixel": repr(float(sensor_pixel)),
+        "v_sp": repr(float(v_sp)),
+        "w_max": repr(float(w_max)),
+        "success_radius": repr(float(success_radius)),
+        "info": json.dumps(info or {}),
+    }
+    tensors = {k: v.detach().cpu().contiguous() for k, v in actor.state_dict().items()}
+    with atomic_path(path) as tmp:
+        save_file(tensors, str(tmp), metadata=meta)
+
+
+def load_policy(path: str | Path | None = None, expect: NetworkConfig | None = None) -> Policy:
+    """Read a policy file (safetensors) or a training checkpoint (``.pt``).
+
+    Parameters
+    ----------
+    path : path, optional
+        Defaults to the shipped ``models/policy.safetensors``.
+    expect : NetworkConfig, optional
+        Refuse a policy built for other sizes (e.g. another sensor width).
+
+    Raises
+    ------
+    ModelError
+        Missing, corrupt, unsafe or mismatched files, with a message that says which.
+    """
+    path = Path(path) if path is not None else DEFAULT_MODEL
+    if not path.exists():
+        hint = " (the shipped policy is models/policy.safetensors)" if path == DEFAULT_MODEL else ""
+        raise ModelError(f"{path}: no such model file{hint}")
+    if path.is_dir():
+        raise ModelError(f"{path}: is a folder, not a model file")
+    with open(path, "rb") as fh:
+        head = fh.read(8)
+    if head[:2] == b"\x80\x02" or head[:1] == b"\x80" or head[:2] == b"PK":
+        return _load_checkpoint(path, expect)
+    return _load_safetensors(path, expect)
+
+
+def _load_safetensors(path: Path, expect: NetworkConfig | None) -> Policy:
+    from safetensors import SafetensorError, safe_open
+
+    try:
+        with safe_open(str(path), framework="pt") as fh:
+            meta = fh.metadata() or {}
+            tensors = {k: fh.get_tensor(k) for k in fh.keys()}
+    except (SafetensorError, OSError, ValueError, RuntimeError) as exc:
+        raise ModelError(
+            f"{path}: not a readable policy file (safetensors expected): {str(exc)[:80]}"
+        ) from None
+    if meta.get("format") != FORMAT:
+        raise ModelError(f"{path}: a safetensors file, but not a microbot policy (no metadata)")
+    try:
+        cfg = NetworkConfig(**json.loads(meta["network"]))
+        pixel = float(meta["sensor_pixel"])
+        v_sp, w_max = float(meta["v_sp"]), float(meta["w_max"])
+        radius = float(meta["success_radius"])
+        info = json.loads(meta.get("info", "{}"))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelError(f"{path}: policy metadata is incomplete or corrupt ({exc})") from None
+    return Policy(_build_actor(path, cfg, tensors, expect), pixel, v_sp, w_max, radius, info)
+
+
+def _load_checkpoint(path: Path, expect: NetworkConfig | None) -> Policy:
+    import pickle
+
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, OSError) as exc:
+        first = str(exc).strip().splitlines()[0][:100] if str(exc).strip() else type(exc).__name__
+        raise ModelError(
+            f"{path}: refused: not a plain-weights checkpoint ({first})"
+        ) from None
+    if not isinstance(ckpt, dict) or "actor" not in ckpt or "config" not in ckpt:
+        raise ModelError(f"{path}: not a microbot training checkpoint (no actor weights)")
+    from planner.train.config import TrainConfig, network_config
+
+    cfg_dict = ckpt["config"]
+    tcfg = TrainConfig.from_dict(
+        {k: v for k, v in cfg_dict.items() if k in TrainConfig.__dataclass_fields__}, str(path)
+    )
+    robot = ckpt.get("robot", {"v_sp": 100.0, "w_max": 100.0})
+    actor = _build_actor(path, network_config(tcfg), ckpt["actor"], expect)
+    return Policy(
+        actor, tcfg.sensor_pixel, float(robot["v_sp"]), float(robot["w_max"]),
+        tcfg.success_radius, {"updates": int(ckpt.get("updates", 0))},
+    )
+
+
+def _build_actor(path: Path, cfg: NetworkConfig, tensors: dict, expect: NetworkConfig | None):
+    if expect is not None and cfg != expect:
+        diffs = [
+            f"{k} {getattr(cfg, k)} (expected {getattr(expect, k)})"
+            for k in cfg.as_dict() if getattr(cfg, k) != getattr(expect, k)
+        ]
+        raise ModelError(f"{path}: policy was built for another network: {', '.join(diffs)}")
+    actor = Actor(cfg)
+    try:
+        actor.load_state_dict(tensors, strict=True)
+    except (RuntimeError, KeyError) as exc:
+        raise ModelError(
+            f"{path}: weights do not fit the network their metadata describes "
+            f"({str(exc).splitlines()[0][:100]})"
+        ) from None
+    actor.eval()
+    return actor
