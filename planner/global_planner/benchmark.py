@@ -1,0 +1,205 @@
+"""Backends side by side on one lattice: build time, query time and peak memory.
+
+:func:`compare_backends` runs each backend in a fresh Python subprocess on exactly the same
+lattice (the parent's feasibility mask, passed in a temporary ``.npz``), one after the other,
+so that neither inherits the other's heap. Each child
+
+1. loads the mask, then resets the kernel's peak-RSS counter (``VmHWM``, by writing ``5`` to
+   ``/proc/self/clear_refs``) and notes its RSS;
+2. builds its graph (scipy: the CSR matrix; networkx: the CSR's edges into a ``networkx.Graph``)
+   — ``build_seconds``;
+3. runs one Dijkstra from the start node to every node with predecessors and extracts the path
+   to the target — ``query_seconds``;
+4. reports ``peak_memory_mb`` = VmHWM − the RSS noted in 1 (MiB): the memory the graph and the
+   query took. Where ``clear_refs`` cannot be written it falls back to ``ru_maxrss`` minus the
+   same baseline (an over-estimate if loading peaked higher) and says so.
+
+Lengths in a, times in s of wall time.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from planner.errors import PlanningError
+
+#: Relative difference in lattice length above which backends are said to disagree.
+AGREEMENT_TOLERANCE = 1e-9
+
+MEMORY_METHOD = ("peak RSS (VmHWM, reset via /proc/self/clear_refs) of a fresh subprocess "
+                 "per backend, minus its RSS before building the graph")
+
+
+def _status_kib(key: str) -> Optional[int]:
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith(key + ":"):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _reset_peak() -> bool:
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _child(npz_path: str, backend: str, memory_budget: Optional[int]) -> dict:
+    import resource
+
+    from planner.global_planner.lattice import _assemble
+    from planner.global_planner.shortest_path import distance_field, networkx_graph
+
+    # Imports are not the backends' work: load them before any timer starts.
+    import networkx  # noqa: F401
+    import scipy.sparse.csgraph  # noqa: F401
+
+    from planner.global_planner.shortest_path import _walk
+
+    _walk(np.array([-1], dtype=np.int32), 0)  # loads the compiled path walk from numba's cache
+
+    data = np.load(npz_path)
+    mask, lo, spacing = data["mask"], data["lo"], float(data["spacing"])
+    source, target = int(data["source"]), int(data["target"])
+    reset = _reset_peak()
+    base_kib = _status_kib("VmRSS") or 0
+
+    # "scipy-full" (benchmarks only): both edge directions stored, searched directed.
+    upper = backend != "scipy-full"
+    algorithm = "scipy" if backend == "scipy-full" else backend
+    t0 = time.perf_counter()
+    lattice = _assemble(mask, lo, spacing, upper=upper)
+    del mask, data
+    graph = networkx_graph(lattice, memory_budget) if backend == "networkx" else None
+    build = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    field = distance_field(lattice, source, algorithm, nx_graph=graph)
+    length = field.distance(target)
+    path = field.path_from_source(target) if np.isfinite(length) else np.zeros(0)
+    query = time.perf_counter() - t1
+
+    if reset:
+        peak_kib = _status_kib("VmHWM") or 0
+    else:
+        peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return {
+        "backend": backend,
+        "lattice_length": float(length),
+        "build_seconds": build,
+        "query_seconds": query,
+        "peak_memory_mb": max(peak_kib - base_kib, 0) / 1024.0,
+        "nodes": lattice.nodes,
+        "edges": lattice.edges,
+        "path_nodes": int(len(path)),
+        "memory_method": "VmHWM" if reset else "ru_maxrss",
+    }
+
+
+def run_child(npz_path: str, backend: str, memory_budget: Optional[int] = None,
+              timeout: Optional[float] = None) -> dict:
+    """Measure one backend in a fresh subprocess (see the module docstring)."""
+    cmd = [sys.executable, "-m", "planner.global_planner.benchmark", npz_path, backend,
+           str(memory_budget or 0)]
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=timeout)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
+    if proc.returncode != 0 or not lines:
+        tail = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise PlanningError(f"{backend} benchmark failed: {tail}")
+    result = json.loads(lines[-1])
+    if "error" in result:
+        raise PlanningError(f"{backend}: {result['error']}")
+    return result
+
+
+def compare_backends(planner, start, target, backends: Sequence[str] = ("scipy", "networkx"),
+                     memory_budget: Optional[int] = None) -> dict:
+    """Run every backend on the planner's lattice between the snapped start and target.
+
+    Parameters
+    ----------
+    planner : GlobalPlanner
+        Supplies the lattice and the snapping (its own backend is not used).
+    start, target : array_like, shape (3,)
+        a.
+    backends : sequence of str
+        'scipy', 'networkx', and (benchmarks only) 'scipy-full': both edge directions stored.
+    memory_budget : int, optional
+        Bytes a backend may take (networkx refuses beyond it); default 80 % of MemAvailable.
+
+    Returns
+    -------
+    dict
+        ``{"backends": [{"backend", "lattice_length", "build_seconds", "query_seconds",
+        "peak_memory_mb", ...}], "nodes", "edges", "lengths_agree", "memory_method"}``.
+
+    Raises
+    ------
+    PlanningError
+        Bad endpoints, a backend that refuses (memory) or fails, unreachable target, or
+        backends that disagree on the length.
+    """
+    t_snap = planner.snap(target, "target")
+    s_snap = planner.snap(start, "start")
+    lattice = planner.lattice
+    results = []
+    with tempfile.TemporaryDirectory(prefix="microbot-bench-") as tmp:
+        npz = os.path.join(tmp, "lattice.npz")
+        np.savez(npz, mask=lattice.index >= 0, lo=lattice.lo, spacing=lattice.spacing,
+                 source=s_snap.node, target=t_snap.node)
+        for backend in backends:
+            results.append(run_child(npz, backend, memory_budget))
+    lengths = np.array([r["lattice_length"] for r in results])
+    if not np.all(np.isfinite(lengths)):
+        raise PlanningError(f"target {tuple(np.round(t_snap.point, 6))} cannot be reached from "
+                            f"start {tuple(np.round(s_snap.point, 6))}")
+    spread = float(lengths.max() - lengths.min())
+    if spread > AGREEMENT_TOLERANCE * float(lengths.max()):
+        detail = ", ".join(f"{r['backend']} {r['lattice_length']!r}" for r in results)
+        raise PlanningError(f"backends disagree on the lattice length: {detail}")
+    methods = {r["memory_method"] for r in results}
+    return {
+        "backends": results,
+        "nodes": lattice.nodes,
+        "edges": lattice.edges,
+        "spacing": lattice.spacing,
+        "lengths_agree": True,
+        "length_spread": spread,
+        "memory_method": MEMORY_METHOD if methods == {"VmHWM"} else
+        "ru_maxrss of a fresh subprocess per backend minus its RSS before the graph "
+        "(VmHWM reset unavailable)",
+    }
+
+
+def _main(argv: Sequence[str]) -> int:
+    npz_path, backend, budget = argv[0], argv[1], int(argv[2])
+    try:
+        result = _child(npz_path, backend, budget or None)
+    except PlanningError as exc:
+        result = {"error": str(exc)}
+    except MemoryError:
+        result = {"error": "out of memory"}
+    sys.stdout.write(json.dumps(result) + "\n")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover - run by run_child
+    sys.exit(_main(sys.argv[1:]))

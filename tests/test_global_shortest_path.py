@@ -1,0 +1,104 @@
+"""Dijkstra backends: scipy and networkx agree; the lattice's known bias; distance fields."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from planner.config import parse_scene
+from planner.errors import PlanningError
+from planner.geometry.world import World
+from planner.global_planner.lattice import build_lattice
+from planner.global_planner.shortest_path import (distance_field, lattice_shortest_path,
+                                                  networkx_graph)
+
+#: The worst ratio of a 26-neighbour lattice path to the straight line (SPEC §10).
+WORST_RATIO = 1.1281
+
+
+def crowded_world(seed: int, radius: float = 9.0, length: float = 36.0) -> World:
+    spec = parse_scene({"vessel": {"kind": "straight", "radius": radius, "length": length},
+                        "rbc": {"volume_fraction": 0.10, "seed": seed}})
+    return World.from_scene(spec)
+
+
+@pytest.mark.parametrize("seed", [1, 4, 5])
+def test_scipy_and_networkx_agree_on_every_distance(seed):
+    world = crowded_world(seed)
+    lat = build_lattice(world, 1.0)
+    rng = np.random.default_rng(seed)
+    graph = networkx_graph(lat)
+    for source in rng.choice(lat.nodes, 2, replace=False):
+        a = distance_field(lat, source, "scipy")
+        b = distance_field(lat, source, "networkx", nx_graph=graph)
+        assert np.array_equal(np.isfinite(a.distances), np.isfinite(b.distances))
+        fin = np.isfinite(a.distances)
+        assert np.allclose(a.distances[fin], b.distances[fin], rtol=1e-12, atol=0)
+        for target in rng.choice(np.nonzero(fin)[0], 5):
+            la, lb = a.distance(target), b.distance(target)
+            assert abs(la - lb) <= 1e-9 * max(la, 1.0)
+            # Both predecessor trees give paths of that length.
+            for f in (a, b):
+                nodes = f.path_from_source(target)
+                pos = lat.positions(nodes)
+                steps = np.linalg.norm(np.diff(pos, axis=0), axis=1)
+                assert np.all(steps <= math.sqrt(3) * lat.spacing + 1e-12)
+                assert math.isclose(steps.sum(), la, rel_tol=1e-9, abs_tol=1e-12)
+
+
+def test_both_storages_give_the_same_distances():
+    world = crowded_world(8)
+    full = build_lattice(world, 1.0, upper=False)
+    upper = build_lattice(world, 1.0)
+    a = distance_field(full, 17, "scipy")
+    b = distance_field(upper, 17, "scipy")
+    fin = np.isfinite(a.distances)
+    assert np.array_equal(fin, np.isfinite(b.distances))
+    assert np.allclose(a.distances[fin], b.distances[fin], rtol=1e-12, atol=0)
+
+
+def test_lattice_length_lies_between_the_chord_and_the_worst_lattice_ratio():
+    world = World.from_scene(parse_scene({"vessel": {"kind": "free"}}))
+    n = 31
+    lat = build_lattice(world, 1.0, box=(np.zeros(3), (n, n, n)))
+    centre = lat.index[n // 2, n // 2, n // 2]
+    field = distance_field(lat, centre)
+    chord = np.linalg.norm(lat.positions(np.arange(lat.nodes)) - lat.positions(centre), axis=1)
+    far = chord >= 5.0  # every direction the lattice resolves, out to the box's faces
+    ratio = field.distances[far] / chord[far]
+    assert ratio.min() >= 1.0 - 1e-12
+    assert ratio.max() <= WORST_RATIO
+    assert ratio.max() > 1.12  # the bias is real: near the worst direction (1, 0.414, 0.319)
+    # Along the worst direction itself.
+    worst = np.array([1.0, 0.414, 0.319])
+    node = lat.index[tuple(np.rint(n // 2 + 14 * worst / worst.max()).astype(int))]
+    assert field.distance(node) / chord[node] > 1.12
+
+
+def test_unreachable_node_and_bad_backend_raise():
+    world = World.from_scene(parse_scene({"vessel": {"kind": "free"}}))
+    lat = build_lattice(world, 1.0, box=(np.zeros(3), (3, 3, 3)))
+    f = distance_field(lat, 0)
+    assert f.reachable(26) and f.distance(26) == pytest.approx(2 * math.sqrt(3))
+    with pytest.raises(PlanningError, match="backend"):
+        distance_field(lat, 0, "igraph")
+    # Two separate blobs: a lattice over a mask with a gap.
+    from planner.global_planner.lattice import _assemble
+
+    mask = np.zeros((5, 1, 1), dtype=bool)
+    mask[[0, 1, 3, 4]] = True
+    split = _assemble(mask, np.zeros(3), 1.0, upper=False)
+    f = distance_field(split, 0)
+    assert not f.reachable(3)
+    with pytest.raises(PlanningError, match="not connected"):
+        f.path_to_source(3)
+    with pytest.raises(PlanningError, match="cannot be reached"):
+        lattice_shortest_path(split, 0, 3)
+
+
+def test_networkx_refuses_a_graph_that_would_not_fit():
+    lat = build_lattice(crowded_world(1), 1.0)
+    with pytest.raises(PlanningError, match="networkx graph .* would need .* GB"):
+        networkx_graph(lat, memory_budget=1_000_000)
