@@ -4,8 +4,12 @@ from __future__ import annotations
 
 import typer
 
+from cli.commands.evaluate import evaluate
+from cli.commands.plan import plan
 from cli.commands.scene import scene
 from cli.commands.simulate import simulate
+from cli.commands.shortest_path import shortest_path
+from cli.commands.train import train
 
 app = typer.Typer(
     name="microbot",
@@ -20,8 +24,12 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
 )
+app.command("plan")(plan)
+app.command("evaluate")(evaluate)
 app.command("scene")(scene)
 app.command("simulate")(simulate)
+app.command("shortest-path")(shortest_path)
+app.command("train")(train)
 
 
 def main() -> None:  # pragma: no cover - console entry point

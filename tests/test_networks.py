@@ -85,6 +85,7 @@ class _Payload:
         return (open, ("/tmp/microbot-pwned", "w"))
 
 
+@pytest.mark.filterwarnings("ignore:Detected pickle protocol")
 def test_crafted_pickle_is_refused(tmp_path):
     path = tmp_path / "evil.pt"
     with open(path, "wb") as fh:

@@ -69,13 +69,21 @@ def in_cells(world, x, y, z, inflate):
         if d2 > bound_r2[c]:
             continue
         h = rx * axes[c, 0] + ry * axes[c, 1] + rz * axes[c, 2]
-        rho = math.sqrt(max(d2 - h * h, 0.0))
         s = scales[c]
+        rho2 = max(d2 - h * h, 0.0)
+        # Cheap rejects before the square root: too far from the axis or above the rim.
         if inflate:
-            if rho < 4.0 * s + 1.0 and abs(h) < 0.5 * s + 0.2 * rho + 1.0:
+            r_max = 4.0 * s + 1.0
+            if rho2 >= r_max * r_max or abs(h) >= 0.5 * s + 0.2 * r_max + 1.0:
+                continue
+            if abs(h) < 0.5 * s + 0.2 * math.sqrt(rho2) + 1.0:
                 return True
-        elif rho <= 4.0 * s and abs(h) <= 0.5 * s + 0.2 * rho:
-            return True
+        else:
+            r_max = 4.0 * s
+            if rho2 > r_max * r_max or abs(h) > 1.3 * s:
+                continue
+            if abs(h) <= 0.5 * s + 0.2 * math.sqrt(rho2):
+                return True
     return False
 
 
@@ -91,31 +99,55 @@ def occupied(world, x, y, z):
     return (not inside_vessel(world[0], x, y, z, 0.0)) or in_cells(world, x, y, z, False)
 
 
-@njit(cache=True, parallel=True)
-def feasible_points(world, points):
-    """Feasibility of many robot centres. points (P, 3) -> bool (P,)."""
+#: Below this many points a kernel runs on one thread: waking a thread pool costs more than
+#: it saves, and far more when other processes hold the cores.
+PARALLEL_MIN_POINTS = 20_000
+
+
+def _feasible_points(world, points):
     out = np.empty(points.shape[0], dtype=np.bool_)
     for p in prange(points.shape[0]):
         out[p] = feasible(world, points[p, 0], points[p, 1], points[p, 2])
     return out
 
 
-@njit(cache=True, parallel=True)
-def occupied_points(world, points):
-    """Sensor occupancy of many points. points (P, 3) -> bool (P,)."""
+def _occupied_points(world, points):
     out = np.empty(points.shape[0], dtype=np.bool_)
     for p in prange(points.shape[0]):
         out[p] = occupied(world, points[p, 0], points[p, 1], points[p, 2])
     return out
 
 
-@njit(cache=True, parallel=True)
-def in_cells_points(world, points, inflate):
-    """Cell membership of many points (cells only, vessel ignored). (P, 3) -> bool (P,)."""
+def _in_cells_points(world, points, inflate):
     out = np.empty(points.shape[0], dtype=np.bool_)
     for p in prange(points.shape[0]):
         out[p] = in_cells(world, points[p, 0], points[p, 1], points[p, 2], inflate)
     return out
+
+
+def _both(fn):
+    """A (serial, parallel) pair compiled from one body; prange is range in the first."""
+    return njit(cache=True)(fn), njit(cache=True, parallel=True)(fn)
+
+
+_FEASIBLE = _both(_feasible_points)
+_OCCUPIED = _both(_occupied_points)
+_IN_CELLS = _both(_in_cells_points)
+
+
+def feasible_points(world, points):
+    """Feasibility of many robot centres. points (P, 3) -> bool (P,)."""
+    return _FEASIBLE[len(points) >= PARALLEL_MIN_POINTS](world, points)
+
+
+def occupied_points(world, points):
+    """Sensor occupancy of many points. points (P, 3) -> bool (P,)."""
+    return _OCCUPIED[len(points) >= PARALLEL_MIN_POINTS](world, points)
+
+
+def in_cells_points(world, points, inflate):
+    """Cell membership of many points (cells only, vessel ignored). (P, 3) -> bool (P,)."""
+    return _IN_CELLS[len(points) >= PARALLEL_MIN_POINTS](world, points, inflate)
 
 
 @njit(cache=True, parallel=True)

@@ -232,9 +232,13 @@ class Actor(nn.Module):
         self.merge = nn.Linear(cfg.trunk_features() + cfg.goal_units, cfg.merge_units)
         self.out = nn.Linear(cfg.merge_units, 2)
 
-    def head(self, features: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+    def preactivation(self, features: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """The two outputs before the tanh."""
         h = torch.cat([features, F.relu(self.goal(goal))], dim=1)
-        return torch.tanh(self.out(F.relu(self.merge(h))))
+        return self.out(F.relu(self.merge(h)))
+
+    def head(self, features: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.preactivation(features, goal))
 
     def forward(self, images: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         return self.head(self.trunk(images), goal)

@@ -26,8 +26,7 @@ from planner.geometry.world import World
 from planner.sim.frame import frame_scalar, to_local
 
 
-@njit(cache=True, parallel=True)
-def _images(world, pos, ori, width, pixel, out):
+def _images_body(world, pos, ori, width, pixel, out):
     half = (width - 1) // 2
     for n in prange(pos.shape[0]):
         px, py, pz = ori[n, 0], ori[n, 1], ori[n, 2]
@@ -42,6 +41,13 @@ def _images(world, pos, ori, width, pixel, out):
                     y = pos[n, 1] + a * py + b * e1y + c * e2y
                     z = pos[n, 2] + a * pz + c * e2z
                     out[n, i, j, k] = 1 if occupied(world, x, y, z) else 0
+
+
+# One thread for a few robots (a thread pool costs more than it saves there), all cores for
+# a batch.
+_IMAGES_SERIAL = njit(cache=True)(_images_body)
+_IMAGES_PARALLEL = njit(cache=True, parallel=True)(_images_body)
+PARALLEL_MIN_ROBOTS = 16
 
 
 class Sensor:
@@ -86,7 +92,8 @@ class Sensor:
         pos = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).reshape(-1, 3))
         ori = np.ascontiguousarray(np.asarray(directions, dtype=np.float64).reshape(-1, 3))
         out = np.empty((len(pos), self.width, self.width, self.width), dtype=np.uint8)
-        _images(self.world.kernel_args(), pos, ori, self.width, self.pixel, out)
+        kernel = _IMAGES_PARALLEL if len(pos) >= PARALLEL_MIN_ROBOTS else _IMAGES_SERIAL
+        kernel(self.world.kernel_args(), pos, ori, self.width, self.pixel, out)
         return out
 
     def voxel_centers(self, position: np.ndarray, direction: np.ndarray) -> np.ndarray:

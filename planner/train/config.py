@@ -83,6 +83,9 @@ class TrainConfig:
     """Soft target update β: θ' ← β θ + (1 - β) θ'."""
     action_l2: float = 0.0
     """Weight of the mean squared action in the actor loss (0: the SI's plain DDPG loss)."""
+    preactivation_l2: float = 0.0
+    """Weight of the mean squared pre-tanh output in the actor loss: keeps the actor out of
+    tanh saturation, where the critic's gradient vanishes and the policy freezes at ±1."""
     learning_starts: int = 2_000
     """Transitions in replay before the first update."""
     updates_per_step: float = 1.0
@@ -95,6 +98,10 @@ class TrainConfig:
     """σ."""
     ou_theta: float = 0.15
     """α, the reversion rate."""
+
+    random_action_prob: float = 0.0
+    """Probability that a robot takes a uniformly random action instead of the noisy actor's
+    (ε-exploration of Plappert et al. 2018; 0 keeps the SI's OU noise alone)."""
 
     # --- hindsight experience replay -------------------------------------------------------------
     her_ratio: float = 0.8
@@ -120,8 +127,9 @@ class TrainConfig:
     """Seconds between checkpoints (also written at the end and on Ctrl-C)."""
     log_every: int = 500
     """Updates between rows of the CSV log."""
-    eval_every: int = 0
-    """Updates between greedy-policy evaluations logged to the CSV (0: never)."""
+    eval_every: int = 5000
+    """Updates between evaluations of the deterministic actor on fixed 12 a tasks in every
+    training world, logged to the CSV as eval_success (0: never; a multiple of log_every)."""
 
     def as_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -186,6 +194,10 @@ class TrainConfig:
             raise MicrobotError(f"{source}: sensor_width: must be odd (got {self.sensor_width})")
         if not 0 <= self.gamma < 1:
             raise MicrobotError(f"{source}: gamma: must be in [0, 1) (got {self.gamma})")
+        if not 0 <= self.random_action_prob <= 1:
+            raise MicrobotError(
+                f"{source}: random_action_prob: must be in [0, 1] (got {self.random_action_prob})"
+            )
         if not 0 <= self.her_ratio <= 1:
             raise MicrobotError(f"{source}: her_ratio: must be in [0, 1] (got {self.her_ratio})")
         if self.device not in ("cpu", "cuda"):

@@ -102,10 +102,13 @@ class Agent:
         features = self.critic.trunk(img0)
         q = self.critic.head(features, g0, action)
         critic_loss = F.mse_loss(q, target)
-        pi = self.actor(img0, g0)
+        pre = self.actor.preactivation(self.actor.trunk(img0), g0)
+        pi = torch.tanh(pre)
         actor_loss = -self.critic.head(features.detach(), g0, pi).mean()
         if cfg.action_l2:
             actor_loss = actor_loss + cfg.action_l2 * pi.square().mean()
+        if cfg.preactivation_l2:
+            actor_loss = actor_loss + cfg.preactivation_l2 * pre.square().mean()
 
         self.critic_opt.zero_grad(set_to_none=True)
         critic_loss.backward(inputs=self._critic_params)
@@ -194,7 +197,7 @@ def build_worlds(cfg: TrainConfig) -> list[TrainingWorld]:
 
 LOG_COLUMNS = [
     "updates", "episodes", "env_steps", "wall_seconds", "curriculum_distance", "success_rate",
-    "mean_steps", "critic_loss", "actor_loss", "q_mean", "updates_per_second",
+    "mean_steps", "critic_loss", "actor_loss", "q_mean", "updates_per_second", "eval_success",
 ]
 
 
@@ -240,8 +243,9 @@ class Trainer:
         self.ou = OrnsteinUhlenbeck(n, 2, cfg.ou_mean, cfg.ou_sigma, cfg.ou_theta)
         self.buffers: list[dict[str, list]] = [self._empty_buffer() for _ in range(n)]
         self.images = np.zeros((n,) + (cfg.sensor_width,) * 3, dtype=np.uint8)
-        for w in self.worlds:
-            self._reset(w, w.slots)
+        # Robots get their first tasks when stepping starts, so that a freshly loaded
+        # checkpoint is exactly the saved state (in-flight episodes are not saved).
+        self._started = False
 
     # --- tasks --------------------------------------------------------------------------------
 
@@ -279,11 +283,18 @@ class Trainer:
 
     def _env_step(self) -> None:
         cfg = self.cfg
+        if not self._started:
+            for w in self.worlds:
+                self._reset(w, w.slots)
+            self._started = True
         pos0 = self.state.positions.copy()
         ori0 = self.state.orientations.copy()
         img0 = self.images.copy()
         goal_in = goal_vector(pos0, ori0, self.goals, self.reach)
         action = np.clip(self.agent.act(img0, goal_in) + self.ou.sample(self.noise_rng), -1, 1)
+        if cfg.random_action_prob:
+            explore = self.noise_rng.random(cfg.n_robots) < cfg.random_action_prob
+            action[explore] = self.noise_rng.uniform(-1, 1, (int(explore.sum()), 2))
         for w in self.worlds:
             sub = RobotState(
                 self.state.positions[w.slots], self.state.orientations[w.slots],
@@ -378,6 +389,27 @@ class Trainer:
             "outputs": {k: str(self.out / v) for k, v in _OUTPUTS.items()},
         }
 
+    def evaluate(self, per_world: int = 16, distance: float = 12.0) -> float:
+        """Success rate of the deterministic actor (no exploration noise, Brownian noise on)
+        on fixed tasks ``distance`` away in every training world: the same tasks each call,
+        so successive evaluations compare."""
+        rng = np.random.default_rng(2022)
+        reached, total = 0, 0
+        for w in self.worlds:
+            start, heading, goal = sample_tasks(w.world, per_world, distance, distance, rng)
+            state = RobotState.create(start, heading)
+            done = np.zeros(per_world, dtype=bool)
+            for _ in range(self.cfg.max_steps):
+                img = w.sensor.images(state.positions, state.orientations)
+                g = goal_vector(state.positions, state.orientations, goal, self.reach)
+                w.sim.step(state, self.agent.act(img, g), rng)
+                done |= np.linalg.norm(state.positions - goal, axis=1) <= self.cfg.success_radius
+                if done.all():
+                    break
+            reached += int(done.sum())
+            total += per_world
+        return reached / total
+
     def _success_rate(self) -> float:
         recent = self.recent[-200:]
         return float(np.mean([s for s, _ in recent])) if recent else 0.0
@@ -399,7 +431,10 @@ class Trainer:
             "actor_loss": float(np.mean([x["actor_loss"] for x in losses])),
             "q_mean": float(np.mean([x["q_mean"] for x in losses])),
             "updates_per_second": round(rate, 2),
+            "eval_success": math.nan,
         }
+        if self.cfg.eval_every and self.updates % self.cfg.eval_every == 0:
+            row["eval_success"] = round(self.evaluate(), 4)
         path = self.out / "log.csv"
         new = not path.exists()
         with open(path, "a", newline="") as fh:

@@ -1,0 +1,98 @@
+"""`microbot plan`: the hierarchical planner end to end."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from cli.common import (JSON_HELP, VESSEL_HELP, check_positive, check_writable_dir, command,
+                        emit, fail, out, parse_vector, progress)
+from cli.scenes import build_world, scene_with_overrides
+
+
+@command
+def plan(
+    vessel: Path = typer.Option(..., "--vessel", help=VESSEL_HELP),
+    start: Optional[str] = typer.Option(None, "--start", help="X,Y,Z in a (default: the "
+                                        "scene's start)."),
+    target: Optional[str] = typer.Option(None, "--target", help="X,Y,Z in a (default: the "
+                                         "scene's target)."),
+    seed: int = typer.Option(0, "--seed", help="Seeds the robot's initial heading and its "
+                             "Brownian noise (cells come from the scene's rbc.seed)."),
+    max_steps: int = typer.Option(800, "--max-steps", help="Control-step budget (each step "
+                                  "lasts robot.control_dt τ)."),
+    controller: str = typer.Option("policy", "--controller", help="policy (the pretrained "
+                                   "DDPG actor) or greedy (turn toward the waypoint, blind)."),
+    model: Optional[Path] = typer.Option(None, "--model", help="Policy file (default: the "
+                                         "shipped models/policy.safetensors)."),
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="Folder for trajectory.csv, "
+                                           "path.csv, summary.json, plan.png and scene.glb."),
+    movie: bool = typer.Option(False, "--movie", help="Also write movie.gif (needs --out)."),
+    spacing: float = typer.Option(1.0, "--spacing", help="Lattice spacing h, a."),
+    lookahead: float = typer.Option(12.0, "--lookahead", help="Proxy-target look-ahead ℓ, a."),
+    as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+):
+    """Plan a route with the global lattice, then fly it with the local controller.
+
+    The global layer finds the shortest path on a 26-neighbour lattice of feasible robot
+    positions and a clearance-aware guide; every control step the local controller steers
+    toward the guide point ℓ ahead; the robot re-plans when it stalls or strays. Success is
+    coming within 2 a of the target. Lengths in a, times in τ; time_ratio is
+    steps × control_dt × v_sp / path_length (1 = the physical limit).
+    """
+    from planner.hierarchy import LoopConfig, run_hierarchical
+
+    if controller not in ("policy", "greedy"):
+        fail(f"--controller: expected policy or greedy (got {controller!r})")
+    if max_steps < 0:
+        fail(f"--max-steps: must be >= 0 (got {max_steps})")
+    if seed < 0:
+        fail(f"--seed: must be >= 0 (got {seed})")
+    check_positive(spacing, "--spacing")
+    check_positive(lookahead, "--lookahead")
+    if movie and out_dir is None:
+        fail("--movie: needs --out DIR to write the movie into")
+    check_writable_dir(out_dir)
+    spec = scene_with_overrides(vessel, parse_vector(start, "--start"),
+                                parse_vector(target, "--target"))
+    policy = None
+    if controller == "policy":
+        from planner.local.policy_io import load_policy
+
+        policy = load_policy(model)  # before any slow work: a bad model fails fast
+    world = build_world(spec)
+    reason = world.why_infeasible(spec.target)
+    if reason:
+        fail(f"target {tuple(spec.target)} is {reason}")
+    loop = LoopConfig(max_steps=max_steps, lookahead=lookahead, spacing=spacing)
+    with progress() as bar:
+        task = bar.add_task("flying", total=max_steps)
+        result = run_hierarchical(world, spec, controller, policy, seed=seed, loop=loop,
+                                  on_step=lambda k: bar.update(task, completed=k))
+    summary = {**result.summary(), "seed": seed, "scene": str(vessel),
+               "start": list(spec.start), "target": list(spec.target),
+               "plan": result.plan.summary()}
+    outputs = {}
+    if out_dir is not None:
+        from planner.io.outputs import write_run_outputs
+
+        outputs = write_run_outputs(out_dir, world, result, summary, spec.robot.v_sp,
+                                    movie=movie)
+    emit({**summary, "outputs": outputs}, as_json, _render)
+
+
+def _render(r: dict) -> None:
+    from rich.table import Table
+
+    t = Table(title=f"microbot plan ({r['controller']} controller)", show_header=False)
+    t.add_row("reached", "yes" if r["reached"] else "no")
+    t.add_row("steps / time", f"{r['steps']} / {r['time']:.3g} τ")
+    t.add_row("final distance", f"{r['final_distance']:.3g} a")
+    t.add_row("shortest path", f"{r['path_length']:.4g} a (lattice {r['lattice_length']:.4g} a)")
+    t.add_row("time ratio", "—" if r["time_ratio"] is None else f"{r['time_ratio']:.3f}")
+    t.add_row("collisions / re-plans", f"{r['collisions']} / {r['replans']}")
+    for name, path in r["outputs"].items():
+        t.add_row(name, path)
+    out.print(t)

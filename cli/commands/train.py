@@ -1,0 +1,68 @@
+"""`microbot train`: DDPG + HER + curriculum, checkpointed and resumable."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from cli.common import JSON_HELP, check_writable_dir, command, emit, err, fail, out
+
+
+@command
+def train(
+    config: Optional[Path] = typer.Option(
+        None, "--config", help="YAML of training options (any field of TrainConfig; see "
+        "planner/train/config.py). Default: the SI's hyperparameters."),
+    steps: Optional[int] = typer.Option(None, "--steps", help="Gradient updates to run in "
+                                        "total (overrides total_updates)."),
+    time_budget: Optional[float] = typer.Option(
+        None, "--time-budget", help="Stop after this many seconds of wall time (a final "
+        "checkpoint is written)."),
+    resume: Optional[Path] = typer.Option(
+        None, "--resume", help="Checkpoint file or run folder to continue: networks, "
+        "optimisers, counters, curriculum, RNG streams and the replay memory."),
+    out_dir: Path = typer.Option(Path("runs/train"), "--out", help="Run folder: checkpoint.pt, "
+                                 "replay.npz, policy.safetensors, log.csv, learning_curve.png."),
+    device: Optional[str] = typer.Option(None, "--device", help="cpu or cuda."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Seed of the whole run."),
+    as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+):
+    """Train the local policy: DDPG with hindsight experience replay and a distance curriculum.
+
+    Robots in the SI's training vessels (cylinders of height 100 a) and free space reach goals
+    at most D(k) = S_m (T_e + (T_s - T_e) exp(-k/T_d)) away. Ctrl-C or SIGTERM writes a final
+    checkpoint; --resume picks the run up where it stopped. Progress goes to stderr.
+    """
+    from planner.train.config import TrainConfig
+    from planner.train.ddpg import Trainer
+
+    cfg = TrainConfig.load(config) if config is not None else TrainConfig()
+    if steps is not None:
+        if steps <= 0:
+            fail(f"--steps: must be > 0 (got {steps})")
+        cfg.total_updates = steps
+    if time_budget is not None:
+        if time_budget <= 0:
+            fail(f"--time-budget: must be > 0 seconds (got {time_budget})")
+        cfg.time_budget = time_budget
+    if device is not None:
+        cfg.device = device
+    if seed is not None:
+        cfg.seed = seed
+    cfg.validate("options")
+    check_writable_dir(out_dir)
+    if resume is not None and not Path(resume).exists():
+        fail(f"--resume {resume}: no such checkpoint")
+    trainer = Trainer(cfg, out_dir, resume=resume, console=err)
+    result = trainer.run()
+    emit(result, as_json, _render)
+
+
+def _render(r: dict) -> None:
+    state = "interrupted" if r["interrupted"] else "finished"
+    out.print(f"{state} after {r['updates']} updates, {r['episodes']} episodes, "
+              f"{r['wall_seconds']:.0f} s; recent success rate {r['success_rate']:.2f}")
+    for name, path in r["outputs"].items():
+        out.print(f"  {name:15s} {path}")

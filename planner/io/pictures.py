@@ -1,0 +1,159 @@
+"""Pictures of runs: a 3D view of the vessel, the cells near the route and the trajectory
+coloured by time, beside the distance to the target against time; and an animated GIF.
+
+Axes are in a (the robot radius, 0.5 µm), time in τ.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+import numpy as np
+
+from planner.io.plots import plt, save_figure
+
+
+def _view(points: np.ndarray) -> np.ndarray:
+    """World (x, y, z) → display (z, x, y): the vessel axis runs along the wide plot axis."""
+    p = np.asarray(points, dtype=float)
+    return p[..., [2, 0, 1]]
+
+
+def _cells_near(world, points: np.ndarray, radius: float):
+    """Indices of cells whose centre lies within ``radius`` of any of ``points``."""
+    from scipy.spatial import cKDTree
+
+    if len(world.cells) == 0 or len(points) == 0:
+        return np.zeros(0, dtype=int)
+    tree = cKDTree(points)
+    d, _ = tree.query(world.cells.centers, k=1)
+    return np.nonzero(d <= radius)[0]
+
+
+def _draw_world(ax, world, route: np.ndarray, cell_radius: float = 14.0) -> None:
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    from planner.geometry.rbc import Cells, cells_mesh
+
+    v = world.vessel
+    if not v.is_free:
+        z = np.linspace(0, v.length, 80)
+        theta = np.linspace(0, 2 * np.pi, 40)
+        r = v.section_radius(z)[:, None]
+        off = v.axis_offset(z)
+        x = off[:, :1] + r * np.cos(theta)[None]
+        y = off[:, 1:2] + r * np.sin(theta)[None]
+        ax.plot_surface(np.repeat(z[:, None], len(theta), 1), x, y, color="tab:red",
+                        alpha=0.06, linewidth=0, shade=False)
+        for k in range(0, len(z), 8):  # a few rings make the wall's shape readable
+            ax.plot(np.full(len(theta), z[k]), x[k], y[k], color="tab:red", alpha=0.25, lw=0.6)
+    near = _cells_near(world, route, cell_radius)
+    if len(near):
+        sub = Cells(world.cells.centers[near], world.cells.axes[near], world.cells.scales[near])
+        mesh = cells_mesh(sub, n_radial=6, n_angle=14)
+        tris = _view(mesh.vertices)[mesh.faces]
+        coll = Poly3DCollection(tris, facecolor=(0.75, 0.1, 0.15, 0.55), edgecolor="none")
+        ax.add_collection3d(coll)
+
+
+def _equal_box(ax, points: np.ndarray, pad: float = 5.0) -> None:
+    """Equal scales on the three axes, around the given (display-order) points."""
+    lo, hi = points.min(axis=0) - pad, points.max(axis=0) + pad
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)))
+
+
+def _label_axes(ax) -> None:
+    from matplotlib.ticker import MaxNLocator
+
+    ax.set_xlabel("z (a)", labelpad=10)
+    ax.set_ylabel("x (a)")
+    ax.set_zlabel("y (a)")
+    for axis in (ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(3))
+
+
+def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> None:
+    """The run picture (PNG): 3D route through the vessel, and distance to target vs time.
+
+    ``v_sp`` (a/τ) marks the time the shortest path takes at full speed, the lower bound.
+    """
+    rec = result.record.arrays()
+    traj, t, dist = rec["position"], rec["t"], rec["distance"]
+    route = np.concatenate([traj, result.plan.path])
+    fig = plt.figure(figsize=(13, 8.5))
+    # matplotlib fits the 3D box inside its axes with wide margins: give the axes more room
+    # than the panel so that a long vessel fills the width.
+    ax = fig.add_axes((-0.08, 0.36, 1.08, 0.62), projection="3d")
+    _draw_world(ax, world, route)
+    ax.plot(*_view(result.plan.path).T, color="tab:blue", lw=1.2, ls="--", label="shortest path")
+    sc = ax.scatter(*_view(traj).T, c=t, cmap="viridis", s=3, depthshade=False)
+    ax.scatter(*_view(traj[0]), color="black", s=30, marker="o", label="start")
+    ax.scatter(*_view(result.plan.target), color="tab:orange", s=80, marker="*", label="target")
+    box = route if world.vessel.is_free else np.concatenate([route, np.array(world.vessel.bounds())])
+    _equal_box(ax, _view(box))
+    _label_axes(ax)
+    ax.view_init(elev=16, azim=-86)
+    ax.set_proj_type("ortho")  # no perspective: the axis ticks line up with the vessel
+    ax.legend(loc="upper left", fontsize=9, bbox_to_anchor=(0.1, 0.95))
+    cb = fig.colorbar(sc, cax=fig.add_axes((0.94, 0.5, 0.012, 0.35)))
+    cb.set_label("time (τ)")
+    ax.set_title(title or f"{result.controller} controller: "
+                 f"{'reached' if result.reached else 'did not reach'} the target"
+                 + (f" (cells within 14 a of the route shown)" if len(world.cells) else ""))
+    ax2 = fig.add_axes((0.07, 0.07, 0.86, 0.27))
+    ax2.plot(t, dist, color="tab:green", lw=1.5)
+    if result.plan.length > 0 and v_sp > 0:
+        t_min = result.plan.length / v_sp
+        ax2.axvline(t_min, color="gray", ls=":", lw=1,
+                    label=f"shortest path at v_sp: {t_min:.2f} τ")
+    ax2.axhline(2.0, color="tab:orange", ls="--", lw=1, label="success radius (2 a)")
+    ax2.set_xlabel("time (τ)")
+    ax2.set_ylabel("distance to target (a)")
+    ax2.set_ylim(bottom=0)
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=9)
+    ratio = "—" if result.time_ratio is None else f"{result.time_ratio:.2f}"
+    ax2.set_title(f"{result.steps} steps, time ratio {ratio}, {result.collisions} collisions, "
+                  f"{result.replans} re-plans", fontsize=10)
+    save_figure(fig, path)
+
+
+def movie_run(world, result, path: str | Path, frames: int = 80, fps: int = 12) -> None:
+    """An animated GIF of the run: the robot's track growing along the route."""
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    from planner.io.atomic import atomic_path
+
+    rec = result.record.arrays()
+    traj = rec["position"]
+    route = np.concatenate([traj, result.plan.path])
+    fig = plt.figure(figsize=(6.4, 6.4))
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    _draw_world(ax, world, route)
+    ax.plot(*_view(result.plan.path).T, color="tab:blue", lw=1, ls="--")
+    ax.scatter(*_view(result.plan.target), color="tab:orange", s=60, marker="*")
+    box = route if world.vessel.is_free else np.concatenate([route, np.array(world.vessel.bounds())])
+    _equal_box(ax, _view(box))
+    _label_axes(ax)
+    (line,) = ax.plot([], [], [], color="tab:green", lw=1.5)
+    (dot,) = ax.plot([], [], [], "o", color="black", ms=4)
+    title = ax.set_title("")
+    idx = np.unique(np.linspace(0, len(traj) - 1, frames).astype(int))
+
+    shown = _view(traj)
+
+    def draw(k: int):
+        i = idx[k]
+        line.set_data_3d(shown[: i + 1, 0], shown[: i + 1, 1], shown[: i + 1, 2])
+        dot.set_data_3d(shown[i : i + 1, 0], shown[i : i + 1, 1], shown[i : i + 1, 2])
+        title.set_text(f"t = {rec['t'][i]:.2f} τ")
+        return line, dot, title
+
+    anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
+    with atomic_path(path) as tmp:
+        anim.save(str(tmp), writer=PillowWriter(fps=fps), dpi=80,
+                  savefig_kwargs={"format": "gif"})
+    plt.close(fig)
+

@@ -1,0 +1,132 @@
+"""Local controllers: the trained policy (with the SI 3.5 mapping) and the greedy baseline.
+
+A controller maps the robots' state and their (proxy) targets to actions ``(w1, w2)``; the
+hierarchical loop asks it once per control step.
+
+**Policy mapping** (SI 3.5, SPEC §7). A policy trained for a robot with speed ``v*`` and turn
+rate ``w*_max`` drives another robot ``(v_sp, w_max)`` in a flow ``u`` as follows:
+
+- flow: ``v_eff = v_sp p + u(r)``, ``v_f = |v_eff|``, ``p_f = v_eff / v_f``; the policy sees
+  the sensor frame and goal input built from ``p_f`` instead of p;
+- speed ratio: the policy's action ``a*`` asks for the turn rate ``a* w*_max`` at speed ``v*``,
+  i.e. the curvature ``a* w*_max / v*``; at speed ``v_f`` the same curvature needs
+  ``ω = a* w*_max v_f / v*``, clipped to ``±w_max``, so the action sent is ``ω / w_max``.
+
+With no flow and the training robot, the mapping is the identity.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from planner.config import RobotSpec
+from planner.local.policy_io import Policy
+from planner.sim.dynamics import Simulator
+from planner.sim.frame import to_local
+from planner.sim.sensor import Sensor, goal_vector
+
+
+def effective_direction(orientations: np.ndarray, flow: np.ndarray, v_sp: float):
+    """``p_f`` and ``v_f`` (SPEC §7): direction and speed of ``v_sp p + u``.
+
+    Where ``v_f`` vanishes (a passive particle in still fluid) p itself is returned.
+
+    Returns
+    -------
+    p_f : ndarray, shape (N, 3)
+    v_f : ndarray, shape (N,)
+    """
+    v_eff = v_sp * orientations + flow
+    v_f = np.linalg.norm(v_eff, axis=1)
+    safe = v_f > 1e-9
+    p_f = np.where(safe[:, None], v_eff / np.where(safe, v_f, 1.0)[:, None], orientations)
+    return p_f, v_f
+
+
+def map_actions(actions: np.ndarray, v_f: np.ndarray, v_star: float, w_star: float,
+                w_max: float) -> np.ndarray:
+    """SI 3.5 speed-ratio mapping: ``clip(a* w*_max v_f / v*, ±w_max) / w_max``."""
+    omega = np.clip(actions * w_star * (v_f / v_star)[:, None], -w_max, w_max)
+    return omega / w_max
+
+
+class GreedyController:
+    """Turn the direction of motion straight toward the target; the sensor is ignored.
+
+    The baseline every suite runs against. It steers the effective direction ``p_f``
+    (propulsion plus flow), asking in one control step for the whole turn the target needs
+    (saturating at the robot's w_max).
+    """
+
+    name = "greedy"
+
+    def __init__(self, sim: Simulator):
+        self.sim = sim
+        self.robot: RobotSpec = sim.robot
+
+    def act(self, positions: np.ndarray, orientations: np.ndarray,
+            targets: np.ndarray) -> np.ndarray:
+        flow = self.sim.flow_velocity(positions)
+        p_f, _ = effective_direction(orientations, flow, self.robot.v_sp)
+        local = to_local(targets - positions, p_f)
+        perp = np.linalg.norm(local[:, 1:], axis=1)
+        angle = np.arctan2(perp, local[:, 0])  # turn still needed, rad
+        turn = self.robot.w_max * self.robot.control_dt  # rad per step at |w| = 1
+        if turn <= 0:
+            return np.zeros((len(positions), 2))
+        w = local[:, 1:] / np.maximum(perp, 1e-12)[:, None] * (angle / turn)[:, None]
+        # Saturate along the same direction rather than clipping each component apart.
+        return w / np.maximum(1.0, np.abs(w).max(axis=1))[:, None]
+
+
+class PolicyController:
+    """The trained actor, with the sensor and the SI 3.5 mapping.
+
+    Parameters
+    ----------
+    policy : Policy
+    sim : Simulator
+        The world, robot and flow the policy drives.
+    """
+
+    name = "policy"
+
+    def __init__(self, policy: Policy, sim: Simulator):
+        self.policy = policy
+        self.sim = sim
+        self.robot = sim.robot
+        cfg = policy.network
+        self.sensor = Sensor(sim.world, cfg.sensor_width, policy.sensor_pixel)
+        self.actor = policy.actor.eval()
+
+    def observe(self, positions, orientations, targets):
+        """Sensor frames (N, W, W, W) and goal inputs (N, 6), built from ``p_f``."""
+        flow = self.sim.flow_velocity(positions)
+        p_f, v_f = effective_direction(orientations, flow, self.robot.v_sp)
+        images = self.sensor.images(positions, p_f)
+        goals = goal_vector(positions, p_f, targets, self.sensor.reach)
+        return images, goals, v_f
+
+    @torch.inference_mode()
+    def act(self, positions: np.ndarray, orientations: np.ndarray,
+            targets: np.ndarray) -> np.ndarray:
+        if self.robot.w_max <= 0:  # a passive particle cannot steer
+            return np.zeros((len(positions), 2))
+        images, goals, v_f = self.observe(positions, orientations, targets)
+        raw = self.actor(torch.from_numpy(images), torch.from_numpy(goals)).numpy()
+        return map_actions(raw.astype(np.float64), v_f, self.policy.v_sp, self.policy.w_max,
+                           self.robot.w_max)
+
+
+def make_controller(kind: str, sim: Simulator, policy: Policy | None = None):
+    if kind == "greedy":
+        return GreedyController(sim)
+    if kind == "policy":
+        if policy is None:
+            from planner.local.policy_io import load_policy
+
+            policy = load_policy()
+        return PolicyController(policy, sim)
+    raise ValueError(f"unknown controller {kind!r}")
+

@@ -1,0 +1,156 @@
+"""The local-layer learning machinery: curriculum, HER, checkpoints, the gym env, a tiny run."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from planner.config import VesselSpec
+from planner.geometry.world import World
+from planner.train.config import TrainConfig, curriculum_distance
+from planner.train.replay import HindsightReplay
+
+TINY = dict(
+    environments=("free",), n_robots=16, max_steps=10, success_radius=2.0, min_distance=3.0,
+    curriculum_scale=6.0, curriculum_start=1.0, curriculum_end=1.0, batch_size=64,
+    actor_lr=1e-3, critic_lr=1e-3, learning_starts=300, sensor_width=3, conv1_filters=4,
+    conv2_filters=4, goal_units=16, merge_units=32, log_every=100, eval_every=0,
+    checkpoint_every=1e9, replay_size=20_000, gamma=0.9, threads=1,
+)
+
+
+def test_curriculum_widens_from_start_to_end():
+    cfg = TrainConfig(curriculum_scale=20, curriculum_start=0.3, curriculum_end=1.0,
+                      curriculum_decay=10_000)
+    d = [curriculum_distance(cfg, k) for k in (0, 5_000, 10_000, 50_000, 1e9)]
+    assert d[0] == pytest.approx(6.0)
+    assert d[2] == pytest.approx(20 * (1 - 0.7 * math.exp(-1)))
+    assert all(a < b for a, b in zip(d, d[1:]))
+    assert d[-1] == pytest.approx(20.0)
+
+
+def _episode(t=6, start=(0.0, 0.0, 0.0)):
+    pos = np.array(start) + np.arange(t + 1)[:, None] * np.array([2.0, 0.0, 0.0])
+    ori = np.tile([1.0, 0.0, 0.0], (t + 1, 1))
+    img = np.zeros((t + 1, 5, 5, 5), np.uint8)
+    img[:, 2, 2, 2] = 1
+    return dict(img0=img[:-1], pos0=pos[:-1], ori0=ori[:-1], action=np.zeros((t, 2)),
+                img1=img[1:], pos1=pos[1:], ori1=ori[1:], goal=np.array([100.0, 0, 0]))
+
+
+def test_her_relabelling_rewards_the_achieved_goal_in_the_robot_frame():
+    replay = HindsightReplay(1000, 5, reach=6.25, success_radius=1.0)
+    replay.add_episode(**_episode())
+    rng = np.random.default_rng(0)
+    real = replay.sample(256, 0.0, rng)
+    assert (real.reward == 0).all()  # the real goal, 100 a away, is never reached
+    assert np.allclose(real.goal0[:, :3], [1, 0, 0])  # clipped to the reach, straight ahead
+    her = replay.sample(512, 1.0, rng)
+    assert her.img0[:, 2, 2, 2].all() and her.img0.sum() == 512  # images unpacked intact
+    # Every relabelled goal is a position reached later (x = 2, 4, ... 12) on the +x axis,
+    # seen in the robot's frame: straight ahead, (d·p, 0, 0) with d·p in (0, reach].
+    ahead = her.goal0[:, 0] * 6.25
+    assert (ahead > 0).all() and np.allclose(her.goal0[:, 1:3], 0)
+    near = ahead < 6.25 - 1e-4  # beyond the reach the offset is clipped to it
+    assert np.allclose(np.round(ahead[near] / 2), ahead[near] / 2, atol=1e-5)
+    assert np.allclose(ahead[~near], 6.25) and near.any() and (~near).any()
+    # Reward 1 exactly when the goal is the very next position (goal input of s' is 0).
+    hit = np.abs(her.goal1[:, 0]) < 1e-6
+    assert np.array_equal(her.reward == 1, hit) and hit.any() and (~hit).any()
+    assert np.array_equal(her.done, her.reward)
+
+
+def test_relabelling_never_crosses_into_an_overwritten_episode():
+    replay = HindsightReplay(10, 5, reach=6.25, success_radius=1.0)
+    replay.add_episode(**_episode(6))
+    replay.add_episode(**_episode(6, start=(500.0, 0, 0)))  # overwrites 2 of the first
+    her = replay.sample(2000, 1.0, np.random.default_rng(1))
+    assert (np.abs(her.goal0[:, :3]) <= 1 + 1e-6).all()
+    assert np.allclose(her.goal0[:, 1:3], 0)
+    assert (her.goal0[:, 0] > 0).all()  # a goal from the other episode would lie behind
+
+
+def test_checkpoint_round_trips_bit_for_bit(tmp_path):
+    from planner.train.ddpg import Trainer
+
+    cfg = TrainConfig(**TINY, total_updates=30, seed=3)
+    first = Trainer(cfg, tmp_path / "a")
+    first.run()
+    again = Trainer(cfg, tmp_path / "b", resume=tmp_path / "a")
+    a, b = first.checkpoint_state(), again.checkpoint_state()
+    for key in ("actor", "critic", "actor_target", "critic_target"):
+        for name, tensor in a[key].items():
+            assert torch.equal(tensor, b[key][name]), (key, name)
+    for key in ("updates", "episodes", "env_steps", "rng", "recent", "world_episodes"):
+        assert a[key] == b[key]
+    assert torch.equal(a["torch_rng"], b["torch_rng"])
+    assert a["actor_opt"]["state"][0]["exp_avg"].equal(b["actor_opt"]["state"][0]["exp_avg"])
+    assert len(again.replay) == len(first.replay)
+    assert np.array_equal(again.replay.img0[: len(first.replay)], first.replay.img0[: len(first.replay)])
+    # Resuming continues the counters and the curriculum rather than restarting them.
+    cfg2 = TrainConfig(**TINY, total_updates=40, seed=3)
+    more = Trainer(cfg2, tmp_path / "a", resume=tmp_path / "a")
+    assert more.updates == 30
+    result = more.run()
+    assert result["updates"] == 40 and more.episodes > first.episodes
+
+
+def test_a_few_seconds_of_training_measurably_improves_a_tiny_task():
+    from planner.sim.dynamics import RobotState
+    from planner.sim.sensor import goal_vector
+    from planner.train.ddpg import Trainer
+    from planner.train.tasks import sample_tasks
+
+    torch.manual_seed(0)
+    trainer = Trainer(TrainConfig(**TINY, total_updates=500, seed=1), "/tmp/microbot-tiny-run")
+    world = trainer.worlds[0]
+
+    def success() -> float:
+        rng = np.random.default_rng(5)
+        start, heading, goal = sample_tasks(world.world, 200, 6.0, 3.0, rng)
+        state = RobotState.create(start, heading)
+        done = np.zeros(200, bool)
+        for _ in range(10):
+            img = world.sensor.images(state.positions, state.orientations)
+            g = goal_vector(state.positions, state.orientations, goal, trainer.reach)
+            world.sim.step(state, trainer.agent.act(img, g), rng)
+            done |= np.linalg.norm(state.positions - goal, axis=1) <= 2.0
+        return float(done.mean())
+
+    before = success()
+    trainer.run()
+    after = success()
+    assert after >= before + 0.1 and after >= 2 * before, (before, after)
+
+
+def test_gym_env_passes_the_checker():
+    from gymnasium.utils.env_checker import check_env
+
+    from planner.train.env import MicrorobotGoalEnv
+
+    env = MicrorobotGoalEnv(World.build(VesselSpec("straight", radius=12, length=60)),
+                            max_distance=10)
+    check_env(env, skip_render_check=True)
+    obs, _ = env.reset(seed=3)
+    assert obs["observation"]["image"].shape == (11, 11, 11)
+    achieved = np.stack([obs["desired_goal"], obs["desired_goal"] + 5])
+    desired = np.stack([obs["desired_goal"]] * 2)
+    assert env.compute_reward(achieved, desired, {}).tolist() == [1.0, 0.0]
+
+
+def test_config_file_errors(tmp_path):
+    from planner.errors import MicrobotError
+
+    bad = tmp_path / "c.yaml"
+    bad.write_text("batch_sise: 64\n")
+    with pytest.raises(MicrobotError, match="batch_sise: unknown training option"):
+        TrainConfig.load(bad)
+    bad.write_text("gamma: 1.5\n")
+    with pytest.raises(MicrobotError, match="gamma"):
+        TrainConfig.load(bad)
+    bad.write_text("batch_size: sixty\n")
+    with pytest.raises(MicrobotError, match="batch_size"):
+        TrainConfig.load(bad)
