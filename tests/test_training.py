@@ -154,3 +154,69 @@ def test_config_file_errors(tmp_path):
     bad.write_text("batch_size: sixty\n")
     with pytest.raises(MicrobotError, match="batch_size"):
         TrainConfig.load(bad)
+
+
+@pytest.mark.parametrize("plane", ["vertical", "horizontal"])
+def test_mirrored_transitions_are_true_transitions_of_the_mirrored_world(plane, rng):
+    """Reflect a world, a robot, its goal and action; its transition must equal the
+    original's transition passed through mirror_batch."""
+    from planner.config import RobotSpec
+    from planner.geometry.rbc import Cells
+    from planner.sim.dynamics import RobotState, Simulator
+    from planner.sim.frame import local_frame
+    from planner.sim.sensor import Sensor, goal_vector
+    from planner.train.replay import Batch, mirror_batch
+
+    r0 = np.array([1.0, -2.0, 3.0])
+    p0 = np.array([0.5, 0.3, 0.4])
+    p0 /= np.linalg.norm(p0)
+    centers = r0 + rng.uniform(-12, 12, (12, 3))
+    axes = rng.standard_normal((12, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    scales = rng.uniform(1.5, 2.0, 12)
+    goal = r0 + np.array([6.0, -4.0, 5.0])
+    action = np.array([[0.7, -0.4]])
+    if plane == "vertical":
+        n = local_frame(p0)[0]
+        reflect = lambda v: v - 2 * (v @ n)[..., None] * n  # noqa: E731
+    else:
+        reflect = lambda v: v * np.array([1.0, 1.0, -1.0])  # noqa: E731
+    point = lambda x: r0 + reflect(x - r0)  # noqa: E731
+
+    def transition(cells, r, p, g, a):
+        world = World.build(VesselSpec("free"), cells)
+        sim = Simulator(world, RobotSpec(noise=False))
+        sensor = Sensor(world)
+        state = RobotState.create(r[None], p[None])
+        img0 = sensor.images(state.positions, state.orientations)
+        g0 = goal_vector(state.positions, state.orientations, g[None], sensor.reach)
+        o0 = state.orientations.copy()
+        sim.step(state, a, np.random.default_rng(0))
+        img1 = sensor.images(state.positions, state.orientations)
+        g1 = goal_vector(state.positions, state.orientations, g[None], sensor.reach)
+        return Batch(img0, g0, a.astype(np.float32).copy(), np.zeros(1, np.float32),
+                     np.zeros(1, np.float32), img1, g1), o0, state.orientations.copy()
+
+    original, o0, o1 = transition(Cells(centers, axes, scales), r0, p0, goal, action)
+    assert original.img0.sum() > 0 and original.img1.sum() > 0  # cells really are in view
+    mirrored_action = action * ([-1, 1] if plane == "vertical" else [1, -1])
+    expected, _, _ = transition(Cells(point(centers), reflect(axes), scales), r0,
+                                reflect(p0), point(goal), mirrored_action)
+
+    class Draws:
+        """A stand-in generator: the first draw picks the vertical plane, the second the
+        horizontal one (a draw below 1/2 reflects)."""
+
+        def __init__(self, vertical: bool, horizontal: bool):
+            self.answers = [vertical, horizontal]
+
+        def random(self, n):
+            return np.full(n, 0.0 if self.answers.pop(0) else 1.0)
+
+    draws = Draws(plane == "vertical", plane == "horizontal")
+    mirror_batch(original, o0, o1, draws)
+    assert np.array_equal(original.img0, expected.img0)
+    assert np.array_equal(original.img1, expected.img1)
+    assert np.allclose(original.goal0, expected.goal0, atol=1e-5)
+    assert np.allclose(original.goal1, expected.goal1, atol=1e-5)
+    assert np.allclose(original.action, expected.action)

@@ -71,9 +71,10 @@ def plan(
         task = bar.add_task("flying", total=max_steps)
         result = run_hierarchical(world, spec, controller, policy, seed=seed, loop=loop,
                                   on_step=lambda k: bar.update(task, completed=k))
+    # No wall-clock times here: the same scene, seed and options give the same JSON.
+    plan_facts = {k: v for k, v in result.plan.summary().items() if not k.endswith("seconds")}
     summary = {**result.summary(), "seed": seed, "scene": str(vessel),
-               "start": list(spec.start), "target": list(spec.target),
-               "plan": result.plan.summary()}
+               "start": list(spec.start), "target": list(spec.target), "plan": plan_facts}
     outputs = {}
     if out_dir is not None:
         from planner.io.outputs import write_run_outputs

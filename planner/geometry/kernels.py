@@ -15,8 +15,10 @@ with ``vessel_params = [kind, R, L, k1, k2, r0, r1, r_avg]`` (kind 0 free, 1 str
 
 from __future__ import annotations
 
+import contextlib
 import math
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -99,55 +101,72 @@ def occupied(world, x, y, z):
     return (not inside_vessel(world[0], x, y, z, 0.0)) or in_cells(world, x, y, z, False)
 
 
-#: Below this many points a kernel runs on one thread: waking a thread pool costs more than
-#: it saves, and far more when other processes hold the cores.
+#: Below this many points a kernel runs on the calling thread alone: waking the pool costs
+#: more than it saves, and far more when other processes hold the cores.
 PARALLEL_MIN_POINTS = 20_000
+#: The same threshold for per-robot kernels (a control step or a sensor frame per robot).
+PARALLEL_MIN_ROBOTS = 16
 
 
-def _feasible_points(world, points):
-    out = np.empty(points.shape[0], dtype=np.bool_)
+@contextlib.contextmanager
+def threads_for(work: int, threshold: int = PARALLEL_MIN_POINTS):
+    """Run the parallel kernels inside on one thread when ``work`` is small.
+
+    The kernels are all compiled with ``parallel=True``: numba's parallel loops run faster
+    than its plain ones even on one thread (measured ~3x here), so small calls keep that code
+    and only drop the thread pool.
+    """
+    if work >= threshold:
+        yield
+        return
+    previous = numba.get_num_threads()
+    numba.set_num_threads(1)
+    try:
+        yield
+    finally:
+        numba.set_num_threads(previous)
+
+
+@njit(cache=True, parallel=True)
+def _feasible_points(world, points, out):
     for p in prange(points.shape[0]):
         out[p] = feasible(world, points[p, 0], points[p, 1], points[p, 2])
-    return out
 
 
-def _occupied_points(world, points):
-    out = np.empty(points.shape[0], dtype=np.bool_)
+@njit(cache=True, parallel=True)
+def _occupied_points(world, points, out):
     for p in prange(points.shape[0]):
         out[p] = occupied(world, points[p, 0], points[p, 1], points[p, 2])
-    return out
 
 
-def _in_cells_points(world, points, inflate):
-    out = np.empty(points.shape[0], dtype=np.bool_)
+@njit(cache=True, parallel=True)
+def _in_cells_points(world, points, inflate, out):
     for p in prange(points.shape[0]):
         out[p] = in_cells(world, points[p, 0], points[p, 1], points[p, 2], inflate)
-    return out
-
-
-def _both(fn):
-    """A (serial, parallel) pair compiled from one body; prange is range in the first."""
-    return njit(cache=True)(fn), njit(cache=True, parallel=True)(fn)
-
-
-_FEASIBLE = _both(_feasible_points)
-_OCCUPIED = _both(_occupied_points)
-_IN_CELLS = _both(_in_cells_points)
 
 
 def feasible_points(world, points):
     """Feasibility of many robot centres. points (P, 3) -> bool (P,)."""
-    return _FEASIBLE[len(points) >= PARALLEL_MIN_POINTS](world, points)
+    out = np.empty(points.shape[0], dtype=np.bool_)
+    with threads_for(len(points)):
+        _feasible_points(world, points, out)
+    return out
 
 
 def occupied_points(world, points):
     """Sensor occupancy of many points. points (P, 3) -> bool (P,)."""
-    return _OCCUPIED[len(points) >= PARALLEL_MIN_POINTS](world, points)
+    out = np.empty(points.shape[0], dtype=np.bool_)
+    with threads_for(len(points)):
+        _occupied_points(world, points, out)
+    return out
 
 
 def in_cells_points(world, points, inflate):
     """Cell membership of many points (cells only, vessel ignored). (P, 3) -> bool (P,)."""
-    return _IN_CELLS[len(points) >= PARALLEL_MIN_POINTS](world, points, inflate)
+    out = np.empty(points.shape[0], dtype=np.bool_)
+    with threads_for(len(points)):
+        _in_cells_points(world, points, inflate, out)
+    return out
 
 
 @njit(cache=True, parallel=True)

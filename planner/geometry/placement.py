@@ -1,7 +1,7 @@
 """Random sequential placement of non-overlapping cells to a volume fraction (SPEC §2).
 
 Candidates (scale ``s ~ U[lo, hi]``, a uniformly random axis, a centre uniform in the vessel)
-are drawn in batches; a candidate is kept when its whole surface lies inside the vessel, it
+are drawn in batches (near the target, scales are capped so a cell cannot overshoot it); a candidate is kept when its whole surface lies inside the vessel, it
 keeps a small gap from every cell kept so far, it leaves the ``keep_clear`` robot positions
 free, and it does not push the volume fraction past the target's upper tolerance. Placement
 stops once ``Σ V_cell / V_vessel`` is within ±0.5 percentage points of the target.
@@ -19,6 +19,7 @@ import numpy as np
 from planner.config import RbcSpec
 from planner.errors import PlacementError
 from planner.geometry.rbc import (
+    SHAPE_VOLUME,
     Cells,
     bounding_radius,
     cell_volume,
@@ -31,6 +32,9 @@ from planner.geometry.vessel import Vessel
 CELL_GAP = 0.3
 #: Half-width of the accepted volume-fraction window (0.5 percentage points).
 FRACTION_TOLERANCE = 0.005
+#: Most cells a scene may ask for: beyond this placement would take minutes and the lattice
+#: of such a vessel would not fit in memory anyway.
+MAX_CELLS = 50_000
 #: Extra margin around each keep-clear robot position beyond the inflated shape, a.
 KEEP_CLEAR_MARGIN = 1.0
 
@@ -92,6 +96,11 @@ def place_cells(
     clear = None if keep_clear is None else np.asarray(keep_clear, dtype=float).reshape(-1, 3)
 
     mean_volume = float(cell_volume(np.linspace(lo_s, hi_s, 101)).mean())
+    if target / mean_volume > MAX_CELLS:
+        raise PlacementError(
+            f"rbc.volume_fraction: this vessel would need ~{target / mean_volume:,.0f} cells, "
+            f"more than the {MAX_CELLS:,} microbot places; use a smaller vessel or fraction"
+        )
     capacity = int(target / cell_volume(lo_s) + 16)
     centers = np.empty((capacity, 3))
     axes = np.empty((capacity, 3))
@@ -105,8 +114,20 @@ def place_cells(
     # cell's volume of it (never looser than the tolerance).
     enough = target - min(tol, 0.5 * float(cell_volume(lo_s)))
 
+    backtracks = 0
     while placed < enough:
-        s = rng.uniform(lo_s, hi_s, batch)
+        # Near the end, a full-size cell would overshoot the window: draw smaller ones, and if
+        # even the smallest would, take the last cell back (small vessels, where one cell is
+        # a percent or two of the volume, otherwise get stuck just below the window).
+        s_cap = ((target + tol - placed) / SHAPE_VOLUME) ** (1.0 / 3.0)
+        if s_cap < lo_s:
+            if count == 0 or backtracks > 100 + 50 * count:
+                break
+            count -= 1
+            placed -= float(cell_volume(scales[count]))
+            backtracks += 1
+            continue
+        s = rng.uniform(lo_s, min(hi_s, s_cap), batch)
         n = random_unit_vectors(rng, batch)
         c = rng.uniform(box_lo, box_hi, (batch, 3))
         v = cell_volume(s)
@@ -140,13 +161,19 @@ def place_cells(
                 progress(min(1.0, placed / target))
             if placed >= enough or count == capacity:
                 break
-        if misses > max_misses:
+        if misses > max_misses or backtracks > 100 + 50 * count:
             reached = placed / volume
             raise PlacementError(
                 f"rbc.volume_fraction: could place only {count} cells, reaching "
                 f"{100 * reached:.2f} % of the vessel volume instead of "
                 f"{100 * rbc.volume_fraction:.2f} % ± 0.5; lower the fraction or the cell scale"
             )
+    if placed < enough:
+        raise PlacementError(
+            f"rbc.volume_fraction: no combination of cells with scale in [{lo_s:g}, {hi_s:g}] "
+            f"lands within ± 0.5 points of {100 * rbc.volume_fraction:.2f} % in this vessel; "
+            f"reached {100 * placed / volume:.2f} %"
+        )
     return Cells(centers[:count].copy(), axes[:count].copy(), scales[:count].copy())
 
 

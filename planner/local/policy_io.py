@@ -63,15 +63,21 @@ def save_policy(path: str | Path, actor: Actor, sensor_pixel: float, v_sp: float
         save_file(tensors, str(tmp), metadata=meta)
 
 
-def load_policy(path: str | Path | None = None, expect: NetworkConfig | None = None) -> Policy:
+#: The networks the planner's sensor and controllers are built for (SI 3.1).
+SI_NETWORK = NetworkConfig()
+
+
+def load_policy(path: str | Path | None = None,
+                expect: NetworkConfig | None = SI_NETWORK) -> Policy:
     """Read a policy file (safetensors) or a training checkpoint (``.pt``).
 
     Parameters
     ----------
     path : path, optional
         Defaults to the shipped ``models/policy.safetensors``.
-    expect : NetworkConfig, optional
-        Refuse a policy built for other sizes (e.g. another sensor width).
+    expect : NetworkConfig or None
+        Refuse a policy built for other sizes (e.g. another sensor width); default the SI's
+        networks. None accepts any size.
 
     Raises
     ------

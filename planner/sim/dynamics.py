@@ -24,10 +24,10 @@ from dataclasses import dataclass
 from typing import Sequence, Union
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from planner.config import FlowSpec, RobotSpec
-from planner.geometry.kernels import feasible
+from planner.geometry.kernels import PARALLEL_MIN_ROBOTS, feasible, threads_for
 from planner.geometry.world import World
 from planner.sim.flow import flow_at, flow_params, flow_points
 from planner.sim.frame import frame_scalar
@@ -75,12 +75,15 @@ class RobotState:
         return int(self.positions.shape[0])
 
 
-@njit(cache=True)
+@njit(cache=True, parallel=True)
 def _advance(world, fp, pos, ori, actions, xi, eta, v_sp, w_max, dt, st, sr, collisions):
-    """One control step for every robot, in place. xi, eta: (N, substeps, 3) standard normals."""
+    """One control step for every robot, in place. xi, eta: (N, substeps, 3) standard normals.
+
+    Robots are independent and their noise is drawn beforehand, so the result does not depend
+    on how the loop is split over threads."""
     vp = world[0]
     n_sub = xi.shape[1]
-    for n in range(pos.shape[0]):
+    for n in prange(pos.shape[0]):
         x, y, z = pos[n, 0], pos[n, 1], pos[n, 2]
         px, py, pz = ori[n, 0], ori[n, 1], ori[n, 2]
         e1x, e1y, e2x, e2y, e2z = frame_scalar(px, py, pz)
@@ -173,11 +176,12 @@ class Simulator:
         act = np.clip(np.asarray(actions, dtype=np.float64).reshape(n, 2), -1.0, 1.0)
         xi, eta = self.draw_noise(n, rng)
         hits = np.zeros(n, dtype=np.int64)
-        _advance(
-            self.world.kernel_args(), self._fp, state.positions, state.orientations,
-            np.ascontiguousarray(act), np.ascontiguousarray(xi), np.ascontiguousarray(eta),
-            self.robot.v_sp, self.robot.w_max, self.dt, self._st, self._sr, hits,
-        )
+        with threads_for(n, PARALLEL_MIN_ROBOTS):
+            _advance(
+                self.world.kernel_args(), self._fp, state.positions, state.orientations,
+                np.ascontiguousarray(act), np.ascontiguousarray(xi), np.ascontiguousarray(eta),
+                self.robot.v_sp, self.robot.w_max, self.dt, self._st, self._sr, hits,
+            )
         state.collisions += hits
         state.time += self.robot.control_dt
         return hits

@@ -21,33 +21,33 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from planner.geometry.kernels import occupied
+from planner.geometry.kernels import PARALLEL_MIN_ROBOTS, occupied, threads_for
 from planner.geometry.world import World
 from planner.sim.frame import frame_scalar, to_local
 
 
-def _images_body(world, pos, ori, width, pixel, out):
+@njit(cache=True, inline="always")
+def _frame(world, pos, ori, width, pixel, out, n):
+    """Sensor image of robot n into out[n]."""
     half = (width - 1) // 2
+    px, py, pz = ori[n, 0], ori[n, 1], ori[n, 2]
+    e1x, e1y, e2x, e2y, e2z = frame_scalar(px, py, pz)
+    for i in range(width):
+        a = pixel * (i - half)
+        for j in range(width):
+            b = pixel * (j - half)
+            for k in range(width):
+                c = pixel * (k - half)
+                x = pos[n, 0] + a * px + b * e1x + c * e2x
+                y = pos[n, 1] + a * py + b * e1y + c * e2y
+                z = pos[n, 2] + a * pz + c * e2z
+                out[n, i, j, k] = 1 if occupied(world, x, y, z) else 0
+
+
+@njit(cache=True, parallel=True)
+def _images(world, pos, ori, width, pixel, out):
     for n in prange(pos.shape[0]):
-        px, py, pz = ori[n, 0], ori[n, 1], ori[n, 2]
-        e1x, e1y, e2x, e2y, e2z = frame_scalar(px, py, pz)
-        for i in range(width):
-            a = pixel * (i - half)
-            for j in range(width):
-                b = pixel * (j - half)
-                for k in range(width):
-                    c = pixel * (k - half)
-                    x = pos[n, 0] + a * px + b * e1x + c * e2x
-                    y = pos[n, 1] + a * py + b * e1y + c * e2y
-                    z = pos[n, 2] + a * pz + c * e2z
-                    out[n, i, j, k] = 1 if occupied(world, x, y, z) else 0
-
-
-# One thread for a few robots (a thread pool costs more than it saves there), all cores for
-# a batch.
-_IMAGES_SERIAL = njit(cache=True)(_images_body)
-_IMAGES_PARALLEL = njit(cache=True, parallel=True)(_images_body)
-PARALLEL_MIN_ROBOTS = 16
+        _frame(world, pos, ori, width, pixel, out, n)
 
 
 class Sensor:
@@ -92,8 +92,8 @@ class Sensor:
         pos = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).reshape(-1, 3))
         ori = np.ascontiguousarray(np.asarray(directions, dtype=np.float64).reshape(-1, 3))
         out = np.empty((len(pos), self.width, self.width, self.width), dtype=np.uint8)
-        kernel = _IMAGES_PARALLEL if len(pos) >= PARALLEL_MIN_ROBOTS else _IMAGES_SERIAL
-        kernel(self.world.kernel_args(), pos, ori, self.width, self.pixel, out)
+        with threads_for(len(pos), PARALLEL_MIN_ROBOTS):
+            _images(self.world.kernel_args(), pos, ori, self.width, self.pixel, out)
         return out
 
     def voxel_centers(self, position: np.ndarray, direction: np.ndarray) -> np.ndarray:

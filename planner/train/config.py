@@ -108,6 +108,11 @@ class TrainConfig:
     """Fraction of sampled transitions whose goal is replaced by a position the robot reached
     later in the same episode ('future' strategy; 0.8 is k = 4 relabels per real goal)."""
 
+    mirror: bool = False
+    """Reflect sampled transitions at random through a vertical plane containing p and
+    through the horizontal plane: exact symmetries of Eq. 1 and the sensor, which stop the
+    critic from preferring one turn direction everywhere (a failure seen without them)."""
+
     # --- sensor and networks ---------------------------------------------------------------------
     sensor_width: int = 11
     """Voxels W per side of the sensor image."""
@@ -148,7 +153,10 @@ class TrainConfig:
                 if not isinstance(value, (list, tuple)) or not value:
                     raise MicrobotError(f"{source}: environments: expected a list of scene files")
                 value = tuple(str(v) for v in value)
-            elif isinstance(default, bool) or isinstance(value, bool):
+            elif isinstance(default, bool):
+                if not isinstance(value, bool):
+                    raise MicrobotError(f"{source}: {key}: expected true or false, got {value!r}")
+            elif isinstance(value, bool):
                 raise MicrobotError(f"{source}: {key}: expected a number, got {value!r}")
             elif isinstance(default, int) and not isinstance(default, bool):
                 if not isinstance(value, (int, float)) or float(value) != int(value):

@@ -354,7 +354,8 @@ class Trainer:
                     credit += cfg.updates_per_step
                     while credit >= 1.0 and self.updates < cfg.total_updates:
                         credit -= 1.0
-                        batch = self.replay.sample(cfg.batch_size, cfg.her_ratio, self.replay_rng)
+                        batch = self.replay.sample(cfg.batch_size, cfg.her_ratio, self.replay_rng,
+                                                   mirror=cfg.mirror)
                         self.losses.append(self.agent.update(batch))
                         self.updates += 1
                         if self.updates % cfg.log_every == 0:

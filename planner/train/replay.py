@@ -98,8 +98,14 @@ class HindsightReplay:
         flat = np.unpackbits(packed, axis=1, count=self.voxels)
         return flat.reshape(-1, self.width, self.width, self.width)
 
-    def sample(self, batch_size: int, her_ratio: float, rng: np.random.Generator) -> Batch:
-        """Draw a minibatch; a fraction ``her_ratio`` gets a hindsight goal."""
+    def sample(self, batch_size: int, her_ratio: float, rng: np.random.Generator,
+               mirror: bool = False) -> Batch:
+        """Draw a minibatch; a fraction ``her_ratio`` gets a hindsight goal.
+
+        ``mirror`` reflects transitions, each with probability 1/2, through two world planes
+        that Eq. 1 and the sensor are symmetric under (see :func:`mirror_batch`), so that the
+        critic cannot learn a spurious preference for turning one way.
+        """
         n = len(self)
         idx = rng.integers(0, n, batch_size)
         goal = self.goal[idx].astype(np.float64)
@@ -113,7 +119,7 @@ class HindsightReplay:
             goal[np.nonzero(relabel)[0][valid]] = self.pos1[j[valid]]
         dist = np.linalg.norm(self.pos1[idx] - goal, axis=1)
         reward = (dist <= self.radius).astype(np.float32)
-        return Batch(
+        batch = Batch(
             img0=self._unpack(self.img0[idx]),
             goal0=goal_vector(self.pos0[idx], self.ori0[idx], goal, self.reach),
             action=self.action[idx].copy(),
@@ -122,6 +128,9 @@ class HindsightReplay:
             img1=self._unpack(self.img1[idx]),
             goal1=goal_vector(self.pos1[idx], self.ori1[idx], goal, self.reach),
         )
+        if mirror:
+            mirror_batch(batch, self.ori0[idx], self.ori1[idx], rng)
+        return batch
 
     # --- persistence ----------------------------------------------------------------------------
 
@@ -151,3 +160,40 @@ class HindsightReplay:
             n = len(self)
             for k in _FIELDS:
                 getattr(self, k)[:n] = data[k][:n]
+
+
+def mirror_batch(batch: Batch, ori0: np.ndarray, ori1: np.ndarray,
+                 rng: np.random.Generator) -> None:
+    """Reflect transitions in place, each plane with probability 1/2.
+
+    Both reflections fix the vertical, so the frame (p, e1, e2) of a reflected robot is the
+    reflected frame up to signs, and the reflected transition is an exact transition of the
+    reflected world:
+
+    - through the vertical plane that contains p at s (normal n = e1(p)): sensor axis j and
+      the e1 goal component change sign, as does w1; p at s stays, p at s' becomes its
+      reflection ``p - 2 (p·n) n``;
+    - through the horizontal plane (z → -z): sensor axis k, the e2 goal component, p_z and
+      w2 change sign.
+    """
+    from planner.sim.frame import local_frame
+
+    n = len(batch.action)
+    side = rng.random(n) < 0.5
+    if side.any():
+        normal, _ = local_frame(ori0[side].astype(np.float64))
+        p1 = ori1[side].astype(np.float64)
+        batch.img0[side] = batch.img0[side][:, :, ::-1, :]
+        batch.img1[side] = batch.img1[side][:, :, ::-1, :]
+        batch.goal0[side, 1] *= -1
+        batch.goal1[side, 1] *= -1
+        batch.goal1[side, 3:] = p1 - 2 * (p1 * normal).sum(axis=1, keepdims=True) * normal
+        batch.action[side, 0] *= -1
+    flat = rng.random(n) < 0.5
+    if flat.any():
+        batch.img0[flat] = batch.img0[flat][:, :, :, ::-1]
+        batch.img1[flat] = batch.img1[flat][:, :, :, ::-1]
+        for g in (batch.goal0, batch.goal1):
+            g[flat, 2] *= -1
+            g[flat, 5] *= -1
+        batch.action[flat, 1] *= -1

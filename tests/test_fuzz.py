@@ -1,0 +1,114 @@
+"""Fuzzing scene files and CLI arguments: every generated case ends in success or a clean
+exit 2 — never a traceback, never another exit code.
+
+The default run uses the fast profile; the long one is run by hand:
+
+    HYPOTHESIS_PROFILE=long .venv/bin/pytest tests/test_fuzz.py -q
+"""
+
+from __future__ import annotations
+
+import os
+
+import yaml
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+from typer.testing import CliRunner
+
+from cli.main import app
+from planner.config import SceneSpec, parse_scene
+from planner.errors import SceneError
+
+settings.register_profile("fast", max_examples=150, deadline=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.register_profile("long", max_examples=4000, deadline=None,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "fast"))
+
+runner = CliRunner()
+
+junk = st.one_of(
+    st.none(), st.booleans(), st.integers(-10**6, 10**6),
+    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8),
+    st.lists(st.integers(-5, 5), max_size=4),
+)
+number = st.one_of(st.integers(-100, 1000), st.floats(-100, 1000), junk)
+vec = st.one_of(st.lists(st.floats(-100, 600, allow_nan=False), min_size=3, max_size=3),
+                junk)
+
+vessel = st.fixed_dictionaries(
+    {"kind": st.one_of(st.sampled_from(["free", "straight", "curved"]), junk)},
+    optional={k: number for k in ("radius", "length", "k1", "k2", "r0", "r1", "r_avg",
+                                  "radus", "width")},
+)
+scene_dict = st.fixed_dictionaries(
+    {"vessel": st.one_of(vessel, junk)},
+    optional={
+        "rbc": st.one_of(st.fixed_dictionaries({}, optional={
+            "volume_fraction": st.one_of(st.floats(-0.5, 1.5), junk),
+            "scale": st.one_of(st.lists(st.floats(0, 3), min_size=2, max_size=2), junk),
+            "seed": number, "colour": junk}), junk),
+        "flow": st.one_of(st.fixed_dictionaries({}, optional={
+            "kind": st.one_of(st.sampled_from(["none", "uniform", "poiseuille"]), junk),
+            "velocity": vec, "max_speed": number}), junk),
+        "robot": st.one_of(st.fixed_dictionaries({}, optional={
+            k: number for k in ("v_sp", "r_vw", "d_t", "d_r", "control_dt", "substeps",
+                                "noise", "speed")}), junk),
+        "start": vec, "target": vec, "extra": junk,
+    },
+)
+
+
+@given(scene_dict)
+def test_parse_scene_accepts_or_names_the_key(data):
+    try:
+        spec = parse_scene(data, source="fuzz.yaml")
+    except SceneError as exc:
+        event("rejected")
+        message = str(exc)
+        assert message.startswith("fuzz.yaml: ") and "\n" not in message
+        return
+    event("accepted")
+    assert isinstance(spec, SceneSpec)
+    assert spec.robot.substeps > 0 and spec.robot.control_dt > 0 and spec.robot.r_vw > 0
+
+
+small_vessel = st.fixed_dictionaries({
+    "kind": st.sampled_from(["straight", "curved", "free"]),
+}, optional={
+    "radius": st.one_of(st.floats(-5, 16), st.integers(-3, 16), junk),
+    "length": st.one_of(st.floats(-5, 60), junk),
+    "r_avg": st.floats(0, 14), "r0": st.floats(-2, 8), "r1": st.floats(0, 10),
+})
+small_scene = st.fixed_dictionaries({"vessel": small_vessel}, optional={
+    "rbc": st.fixed_dictionaries({"volume_fraction": st.one_of(st.floats(0, 0.2), junk)},
+                                 optional={"seed": st.integers(0, 5)}),
+    "robot": st.fixed_dictionaries({}, optional={"v_sp": st.floats(-10, 200),
+                                                 "substeps": st.integers(-2, 50),
+                                                 "noise": junk}),
+    "start": vec,
+})
+coordinate = st.one_of(
+    st.lists(st.one_of(st.floats(-60, 60), st.sampled_from([float("nan"), float("inf")])),
+             min_size=3, max_size=3).map(lambda v: ",".join(str(x) for x in v)),
+    st.text(alphabet="0123456789,.-eanif ", max_size=12),
+)
+
+
+@settings(max_examples=int(os.environ.get("FUZZ_CLI_EXAMPLES", "40")))
+@given(small_scene, st.integers(-3, 6), coordinate, st.sampled_from(["scene", "simulate"]))
+def test_cli_succeeds_or_exits_2(data, steps, start, command):
+    import tempfile
+    from pathlib import Path
+
+    path = Path(tempfile.mkdtemp(prefix="microbot-fuzz-")) / "scene.yaml"
+    path.write_text(yaml.safe_dump(data))
+    args = [command, "--vessel", str(path), "--json"]
+    if command == "simulate":
+        args += ["--steps", str(steps), "--start", start]
+    res = runner.invoke(app, args)
+    assert res.exit_code in (0, 2), (args, data, res.output, res.exception)
+    event(f"{command}: exit {res.exit_code}")
+    assert "Traceback" not in res.stderr
+    if res.exit_code == 2:
+        assert res.stdout == "" and len(res.stderr.strip().splitlines()) == 1
