@@ -30,7 +30,14 @@ def plot_learning_curve(log_csv: str | Path, out_png: str | Path) -> None:
     col = lambda k: [float(r[k]) for r in rows]  # noqa: E731
     updates = col("updates")
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
-    ax1.plot(updates, col("success_rate"), color="tab:green", label="success rate (last 200)")
+    ax1.plot(updates, col("success_rate"), color="tab:green",
+             label="training episodes (noisy actions, last 200)")
+    if rows and "eval_success" in rows[0]:
+        ev = [(u, float(r["eval_success"])) for u, r in zip(updates, rows)
+              if r.get("eval_success") not in (None, "", "nan")]
+        if ev:
+            ax1.plot(*zip(*ev), "o-", color="tab:purple", ms=4,
+                     label="deterministic actor, fixed 12 a tasks")
     ax1.set_xlabel("updates")
     ax1.set_ylabel("success rate")
     ax1.set_ylim(-0.02, 1.02)

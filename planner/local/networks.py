@@ -87,6 +87,8 @@ def binary_patterns(images: torch.Tensor, as_index: bool = True) -> torch.Tensor
 def _batch_norm_stats(bn: nn.BatchNorm3d, mean, var, count, training: bool):
     """Batch statistics in training (updating the running ones), running ones in eval."""
     if training:
+        if not bn.momentum:
+            return mean, var
         with torch.no_grad():
             m = bn.momentum
             bn.running_mean.mul_(1 - m).add_(mean.detach(), alpha=m)

@@ -18,7 +18,7 @@ One training iteration:
 Speed (SPEC §10 measured ~5 updates/s for the plain layers): the trunks use the exact
 binary-image fast path of :mod:`planner.local.networks`; the critic's image features of s
 are computed once and serve both losses (the actor's gradient only needs the critic's head);
-target networks run in inference mode with their running BatchNorm statistics.
+target networks run without gradients, normalising with their own batch's statistics.
 """
 
 from __future__ import annotations
@@ -64,10 +64,20 @@ class Agent:
         net = network_config(cfg)
         self.actor = Actor(net).to(self.device)
         self.critic = Critic(net).to(self.device)
-        self.actor_target = copy.deepcopy(self.actor).eval()
-        self.critic_target = copy.deepcopy(self.critic).eval()
-        for p in list(self.actor_target.parameters()) + list(self.critic_target.parameters()):
-            p.requires_grad_(False)
+        # Target networks normalise with the statistics of their own batch (training mode),
+        # never with running averages: in a world whose frames are all alike (free space has
+        # empty frames) a batch-norm variance is ~0 and a lagging running mean, amplified by
+        # 1/sqrt(eps), made the target critic answer > 1 everywhere and Q collapse to 1.
+        # Momentum 0 keeps their forward passes from touching the running statistics, which
+        # the soft update carries over from the online networks.
+        self.actor_target = copy.deepcopy(self.actor).train()
+        self.critic_target = copy.deepcopy(self.critic).train()
+        for net in (self.actor_target, self.critic_target):
+            for p in net.parameters():
+                p.requires_grad_(False)
+            for m in net.modules():
+                if isinstance(m, torch.nn.BatchNorm3d):
+                    m.momentum = 0.0
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=cfg.actor_lr)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
         self._actor_params = list(self.actor.parameters())

@@ -116,7 +116,12 @@ class HindsightReplay:
             future = step + np.floor(rng.random(len(r)) * (length - step)).astype(np.int64)
             j = (r - step + future) % self.capacity
             valid = self.serial[j] == self.serial[r] - step + future  # not yet overwritten
-            goal[np.nonzero(relabel)[0][valid]] = self.pos1[j[valid]]
+            # A goal already within reach at s would have ended the episode before this
+            # transition: not a transition of that task. (Without this, a robot circling on
+            # the spot reaches every relabelled goal and the critic learns Q = 1 everywhere.)
+            new = self.pos1[j]
+            valid &= np.linalg.norm(new - self.pos0[r], axis=1) > self.radius
+            goal[np.nonzero(relabel)[0][valid]] = new[valid]
         dist = np.linalg.norm(self.pos1[idx] - goal, axis=1)
         reward = (dist <= self.radius).astype(np.float32)
         batch = Batch(
