@@ -9,6 +9,7 @@ from cli.commands.plan import plan
 from cli.commands.scene import scene
 from cli.commands.simulate import simulate
 from cli.commands.shortest_path import shortest_path
+from cli.commands.survey import survey
 from cli.commands.train import train
 
 app = typer.Typer(
@@ -29,6 +30,7 @@ app.command("evaluate")(evaluate)
 app.command("scene")(scene)
 app.command("simulate")(simulate)
 app.command("shortest-path")(shortest_path)
+app.command("survey")(survey)
 app.command("train")(train)
 
 

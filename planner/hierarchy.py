@@ -10,6 +10,11 @@
 
 The re-plan walks the guide's distance field from the robot's node: no new Dijkstra. The
 robot starts with a random heading drawn from the run's seed, as in the evaluation protocol.
+
+:class:`Flight` is the loop itself, one leg at a time (a guide, a target, an arrival radius);
+:func:`run_hierarchical` flies one leg to the scene's target, the survey
+(:mod:`planner.survey`) one leg per tour waypoint, the free-space studies one leg that holds
+the target for the whole budget.
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from planner.errors import PlanningError
 from planner.geometry.placement import random_unit_vectors
 from planner.geometry.world import World
 from planner.global_planner.planner import GlobalPlan, GlobalPlanner
+from planner.global_planner.waypoints import ProxyWaypoints
 from planner.local.controllers import make_controller
 from planner.local.policy_io import Policy
 from planner.sim.dynamics import RobotState, Simulator
@@ -111,6 +117,152 @@ def time_ratio(steps: int, control_dt: float, v_sp: float, length: float) -> Opt
     return steps * control_dt * v_sp / length
 
 
+class Flight:
+    """One robot flown through the hierarchical loop, leg after leg.
+
+    The piece of :func:`run_hierarchical` that the survey and the studies reuse: it owns the
+    simulator, the controller, the seeded generator, the robot's state and the per-step
+    record, and :meth:`follow` steers the robot along one guide toward one target. A survey
+    calls :meth:`follow` once per tour waypoint; the record, step count and collisions run on
+    across legs.
+
+    Parameters
+    ----------
+    world : World
+    scene : SceneSpec
+        Robot and flow (start and target are not used: every leg names its own).
+    start : array_like, shape (3,)
+        Initial robot centre, a (a feasible point or a lattice node).
+    controller : {'policy', 'greedy'}
+    policy : Policy, optional
+        Defaults to the shipped policy.
+    seed : int
+        Seeds the initial heading (drawn first) and then the Brownian noise.
+    loop : LoopConfig, optional
+        Look-ahead and re-plan triggers.
+    record : bool
+        Keep the per-step :class:`RunRecord`.
+    on_step : callable, optional
+        Called with the total step count after every control step.
+
+    Attributes
+    ----------
+    state : RobotState
+    steps : int
+        Control steps flown so far, all legs.
+    replans : int
+    travelled : float
+        Length of the trajectory, a.
+    record : RunRecord or None
+        Row k is after control step k; row 0 the start (written by the first :meth:`follow`).
+    """
+
+    def __init__(self, world: World, scene: SceneSpec, start, controller: str = "policy",
+                 policy: Optional[Policy] = None, seed: int = 0,
+                 loop: Optional[LoopConfig] = None, record: bool = True,
+                 on_step: Optional[Callable[[int], None]] = None):
+        self.loop = loop or LoopConfig()
+        self.controller = controller
+        self.sim = Simulator(world, scene.robot, scene.flow)
+        self.ctrl = make_controller(controller, self.sim, policy)
+        self.rng = np.random.default_rng(seed)
+        self.state = RobotState.create(np.asarray(start, dtype=float).reshape(3)[None],
+                                       random_unit_vectors(self.rng, 1))
+        self.record = RunRecord() if record else None
+        self.on_step = on_step
+        self.steps = 0
+        self.replans = 0
+        self.travelled = 0.0
+        self.proxy = self.position.copy()
+
+    @property
+    def position(self) -> np.ndarray:
+        """The robot's centre, shape (3,), a (a view)."""
+        return self.state.positions[0]
+
+    def distance(self, target) -> float:
+        """Euclidean distance from the robot to ``target``, a."""
+        return float(np.linalg.norm(self.position - np.asarray(target, dtype=float)))
+
+    def _log(self, action, target, replanned: bool) -> None:
+        rec = self.record
+        if rec is None:
+            return
+        rec.t.append(self.state.time)
+        rec.position.append(self.position.copy())
+        rec.orientation.append(self.state.orientations[0].copy())
+        rec.action.append(np.asarray(action, dtype=float).copy())
+        rec.proxy.append(np.asarray(self.proxy, dtype=float).copy())
+        rec.distance.append(self.distance(target))
+        rec.collisions.append(int(self.state.collisions[0]))
+        rec.replans.append(bool(replanned))
+
+    def start_record(self, target) -> None:
+        """Write row 0 (the start, zero action, distance to ``target``) if nothing is
+        recorded yet."""
+        if self.record is not None and not self.record.t:
+            self._log(np.zeros(2), np.asarray(target, dtype=float).reshape(3), False)
+
+    def follow(self, waypoints: ProxyWaypoints, target, replan: Callable[[np.ndarray], np.ndarray],
+               radius: float, max_steps: int, hold: bool = False) -> Optional[int]:
+        """Steer along ``waypoints`` until within ``radius`` of ``target`` or out of steps.
+
+        Parameters
+        ----------
+        waypoints : ProxyWaypoints
+            Proxy targets along the leg's guide (its last point is ``target``).
+        target : array_like, shape (3,)
+            The leg's target, a.
+        replan : callable
+            ``replan(position (3,)) -> path (K, 3)``: a fresh guide from the robot's position
+            when it stalls or strays; a :class:`PlanningError` keeps the old guide.
+        radius : float
+            Arrival radius, a.
+        max_steps : int
+            Control steps this leg may take.
+        hold : bool
+            Keep flying toward the target for the whole budget after arriving (the SI's
+            "navigation and localization" runs); no re-plans once it has arrived.
+
+        Returns
+        -------
+        int or None
+            The total step count at the first arrival (0 if the robot started there), or None.
+        """
+        target = np.asarray(target, dtype=float).reshape(3)
+        loop = self.loop
+        self.proxy = waypoints.update(self.position)
+        self.start_record(target)
+        arrived = self.steps if self.distance(target) <= radius else None
+        budget = self.steps + max(int(max_steps), 0)
+        while (arrived is None or hold) and self.steps < budget:
+            before = self.position.copy()
+            action = self.ctrl.act(self.state.positions, self.state.orientations,
+                                   self.proxy[None])
+            self.sim.step(self.state, action, self.rng)
+            self.steps += 1
+            self.travelled += float(np.linalg.norm(self.position - before))
+            inside = self.distance(target) <= radius
+            if inside and arrived is None:
+                arrived = self.steps
+            replanned = False
+            if not inside or hold:
+                self.proxy = waypoints.update(self.position)
+                if arrived is None and (waypoints.stalled(loop.stall_steps, loop.stall_advance)
+                                        or waypoints.strayed(loop.stray_distance)):
+                    try:
+                        waypoints.replace_path(replan(self.position.copy()))
+                        self.proxy = waypoints.update(self.position)
+                        self.replans += 1
+                        replanned = True
+                    except PlanningError:  # a position the lattice cannot place: keep the guide
+                        pass
+            self._log(action[0], target, replanned)
+            if self.on_step is not None:
+                self.on_step(self.steps)
+        return arrived
+
+
 def run_hierarchical(
     world: World,
     scene: SceneSpec,
@@ -156,71 +308,27 @@ def run_hierarchical(
             planner = GlobalPlanner.build(world, loop.spacing,
                                           endpoints=(scene.start, scene.target))
         plan = planner.plan(scene.start, scene.target, guide=True, lookahead=loop.lookahead)
-    sim = Simulator(world, scene.robot, scene.flow)
-    ctrl = make_controller(controller, sim, policy)
-    rng = np.random.default_rng(seed)
     target = np.asarray(scene.target, dtype=float)
     start = plan.start_snap.point if plan.start_snap.feasible else plan.lattice_path[0]
-    state = RobotState.create(np.asarray(start)[None], random_unit_vectors(rng, 1))
-    waypoints = plan.waypoints(loop.lookahead)
-    rec = RunRecord() if record else None
-
-    def log(action, proxy, replanned: bool) -> None:
-        if rec is None:
-            return
-        rec.t.append(state.time)
-        rec.position.append(state.positions[0].copy())
-        rec.orientation.append(state.orientations[0].copy())
-        rec.action.append(np.asarray(action, dtype=float).copy())
-        rec.proxy.append(np.asarray(proxy, dtype=float).copy())
-        rec.distance.append(float(np.linalg.norm(state.positions[0] - target)))
-        rec.collisions.append(int(state.collisions[0]))
-        rec.replans.append(bool(replanned))
-
-    proxy = waypoints.update(state.positions[0])
-    log(np.zeros(2), proxy, False)
-    reached = float(np.linalg.norm(state.positions[0] - target)) <= loop.success_radius
-    replans = 0
-    steps = 0
-    travelled = 0.0
-    while not reached and steps < loop.max_steps:
-        before = state.positions[0].copy()
-        action = ctrl.act(state.positions, state.orientations, proxy[None])
-        sim.step(state, action, rng)
-        steps += 1
-        travelled += float(np.linalg.norm(state.positions[0] - before))
-        reached = float(np.linalg.norm(state.positions[0] - target)) <= loop.success_radius
-        replanned = False
-        if not reached:
-            proxy = waypoints.update(state.positions[0])
-            if waypoints.stalled(loop.stall_steps, loop.stall_advance) or waypoints.strayed(
-                loop.stray_distance
-            ):
-                try:
-                    waypoints.replace_path(plan.replan(state.positions[0]))
-                    proxy = waypoints.update(state.positions[0])
-                    replans += 1
-                    replanned = True
-                except PlanningError:  # a position the lattice cannot place: keep the guide
-                    pass
-        log(action[0], proxy, replanned)
-        if on_step is not None:
-            on_step(steps)
-
+    flight = Flight(world, scene, start, controller, policy, seed=seed, loop=loop,
+                    record=record, on_step=on_step)
+    arrived = flight.follow(plan.waypoints(loop.lookahead), target, plan.replan,
+                            loop.success_radius, loop.max_steps)
+    reached = arrived is not None
+    steps = flight.steps
     dt = scene.robot.control_dt
     return RunResult(
         reached=bool(reached),
         steps=steps,
         time=steps * dt,
-        final_distance=float(np.linalg.norm(state.positions[0] - target)),
+        final_distance=flight.distance(target),
         path_length=float(plan.length),
         lattice_length=float(plan.lattice_length),
         time_ratio=time_ratio(steps, dt, scene.robot.v_sp, plan.length) if reached else None,
-        collisions=int(state.collisions[0]),
-        replans=replans,
-        trajectory_length=travelled,
+        collisions=int(flight.state.collisions[0]),
+        replans=flight.replans,
+        trajectory_length=flight.travelled,
         controller=controller,
         plan=plan,
-        record=rec,
+        record=flight.record,
     )
-

@@ -23,7 +23,28 @@ def evaluate(
     spacing: float = typer.Option(1.0, "--spacing", help="Lattice spacing h of the global "
                                   "layer, a."),
     out_dir: Optional[Path] = typer.Option(None, "--out", help="Folder for runs.csv (one row "
-                                           "per run) and summary.json."),
+                                           "per run) and summary.json; with --study, the "
+                                           "study's pictures and tables."),
+    study: Optional[str] = typer.Option(
+        None, "--study", help="Run a study of the paper instead of the suites: fig6 (arrival "
+        "time against shortest-path distance in a crowded vessel), s4 (free space, r_vw = 1, "
+        "2, 4) or s5 (free space, uniform flow 0, 0.5, 0.8 v_sp)."),
+    pairs: int = typer.Option(40, "--pairs", help="fig6: random start/target pairs "
+                              "(straight-line distance 10–90 a)."),
+    vessel: Optional[Path] = typer.Option(None, "--vessel", help="fig6: the crowded vessel "
+                                          "(default data/train-r50-f10.yaml: R 50, L 100, "
+                                          "10 % cells)."),
+    seed: int = typer.Option(0, "--seed", help="--study: seeds the pairs, flows and runs."),
+    max_steps: Optional[int] = typer.Option(None, "--max-steps", help="--study: step budget "
+                                            "per run (default fig6 500, s4 200, s5 500)."),
+    backend: str = typer.Option("serial", "--backend", help="serial, process (local worker "
+                                "processes) or ray (a Ray cluster; pip install "
+                                "'microbot[ray]'). The results are identical."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes for "
+                                          "process/ray (default: the CPU count)."),
+    ray_address: Optional[str] = typer.Option(None, "--ray-address", envvar="RAY_ADDRESS",
+                                              help="Join this Ray cluster instead of "
+                                              "starting a local one."),
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Run the evaluation protocol: success rate (within 2 a of the target in the step
@@ -36,12 +57,17 @@ def evaluate(
     from planner.evaluation.runner import evaluate_cases, summarise, write_rows
     from planner.evaluation.suites import SUITES
 
+    if study is not None or vessel is not None:
+        return _study(study, suite, seeds, controller, model, spacing, out_dir, pairs, vessel,
+                      seed, max_steps, as_json)
     names = list(suite) if suite else list(SUITES)
     for name in names:
         if name not in SUITES:
             fail(f"--suite: unknown suite {name!r}; choose from {', '.join(SUITES)}")
     if seeds is not None and seeds < 1:
         fail(f"--seeds: must be >= 1 (got {seeds})")
+    if workers is not None and workers < 1:
+        fail(f"--workers: must be >= 1 (got {workers})")
     if controller not in ("policy", "greedy", "both"):
         fail(f"--controller: expected policy, greedy or both (got {controller!r})")
     if spacing <= 0:
@@ -56,7 +82,8 @@ def evaluate(
     with progress() as bar:
         task = bar.add_task("evaluating", total=len(cases))
         rows = evaluate_cases(cases, controllers, str(model) if model else None, spacing,
-                              on_result=lambda _: bar.advance(task))
+                              on_result=lambda _: bar.advance(task), backend=backend,
+                              workers=workers, ray_address=ray_address)
     result = {"suites": summarise(rows)}
     if out_dir is not None:
         import json
@@ -69,6 +96,129 @@ def evaluate(
         result["outputs"] = {"runs": str(out_dir / "runs.csv"),
                              "summary": str(out_dir / "summary.json")}
     emit(result, as_json, _render)
+
+
+DEFAULT_FIG6_VESSEL = Path(__file__).resolve().parents[2] / "data" / "train-r50-f10.yaml"
+
+
+def _study(study, suite, seeds, controller, model, spacing, out_dir, pairs, vessel, seed,
+           max_steps, as_json) -> None:
+    """``--study``: Fig. 6 or the SI's Figs. S4/S5, pictures and tables into --out."""
+    from planner.evaluation.studies import STUDIES
+
+    if study is None:
+        fail("--vessel: only --study fig6 takes a vessel; add --study fig6")
+    if study not in STUDIES:
+        fail(f"--study: unknown study {study!r}; choose from {', '.join(STUDIES)}")
+    if suite:
+        fail("--study and --suite: run either a study or suites, not both")
+    if controller not in ("policy", "greedy", "both"):
+        fail(f"--controller: expected policy, greedy or both (got {controller!r})")
+    if pairs < 1:
+        fail(f"--pairs: must be >= 1 (got {pairs})")
+    if seed < 0:
+        fail(f"--seed: must be >= 0 (got {seed})")
+    if seeds is not None and seeds < 1:
+        fail(f"--seeds: must be >= 1 (got {seeds})")
+    if max_steps is not None and max_steps < 1:
+        fail(f"--max-steps: must be >= 1 (got {max_steps})")
+    if spacing <= 0:
+        fail(f"--spacing: must be > 0 (got {spacing})")
+    if vessel is not None and study != "fig6":
+        fail(f"--vessel: --study {study} runs in free space; only fig6 takes a vessel")
+    check_writable_dir(out_dir)
+    controllers = ("policy", "greedy") if controller == "both" else (controller,)
+    policy = None
+    if "policy" in controllers:
+        from planner.local.policy_io import load_policy
+
+        policy = load_policy(model)  # a missing or corrupt model fails now, not an hour in
+    with progress() as bar:
+        if study == "fig6":
+            from cli.scenes import build_world
+            from planner.config import load_scene
+            from planner.evaluation.studies import FIG6_BUDGET, run_fig6
+
+            spec = load_scene(vessel or DEFAULT_FIG6_VESSEL)
+            if spec.vessel.kind == "free":
+                fail(f"--vessel {vessel}: fig6 needs a vessel with cells, not free space")
+            world = build_world(spec)
+            task = bar.add_task("fig6 pairs", total=pairs)
+            result = run_fig6(world, spec, controllers, policy, pairs=pairs, seed=seed,
+                              max_steps=max_steps or FIG6_BUDGET, spacing=spacing,
+                              on_result=lambda k: bar.update(task, completed=k))
+            result["vessel"] = str(vessel or DEFAULT_FIG6_VESSEL)
+        else:
+            from planner.evaluation.studies import run_free_study
+
+            runs = seeds or 5
+            task = bar.add_task(f"{study} runs", total=3 * len(controllers) * (8 + runs))
+            result = run_free_study(study, controllers, policy, runs=runs, seed=seed,
+                                    max_steps=max_steps,
+                                    on_result=lambda k: bar.update(task, completed=k))
+    outputs = {}
+    if out_dir is not None:
+        outputs = _write_study(study, result, controllers, out_dir)
+    report = {k: v for k, v in result.items() if k != "tracks"}
+    report.update(study=study, controllers=list(controllers), outputs=outputs)
+    if study == "fig6":
+        report["slope"] = result["fits"][0]["slope"]
+        report["pairs"] = result["rows"]
+    emit(report, as_json, _render_study)
+
+
+def _write_study(study: str, result: dict, controllers, out_dir: Path) -> dict:
+    import json
+
+    from planner.global_planner.pairs import json_safe
+    from planner.io.atomic import staged_directory
+    from planner.io.study_pictures import (plot_fig6, plot_free_grid, write_fig6_csv,
+                                           write_free_csvs)
+
+    names = {}
+    with staged_directory(out_dir) as stage:
+        if study == "fig6":
+            names = {"picture": "fig6.png", "table": "fig6.csv"}
+            plot_fig6(result, stage / names["picture"])
+            write_fig6_csv(stage / names["table"], result)
+        else:
+            names = {"table": f"{study}.csv", "tracks": f"{study}-tracks.csv"}
+            write_free_csvs(stage / names["table"], stage / names["tracks"], result)
+            for name in controllers:
+                names[f"picture_{name}"] = f"{study}-{name}.png"
+                plot_free_grid(result, name, stage / names[f"picture_{name}"])
+        names["summary"] = "summary.json"
+        report = {k: v for k, v in result.items() if k != "tracks"}
+        (stage / names["summary"]).write_text(json.dumps(json_safe(report), indent=1,
+                                                         allow_nan=False, default=float))
+    return {k: str(Path(out_dir) / v) for k, v in names.items()}
+
+
+def _render_study(r: dict) -> None:
+    from rich.table import Table
+
+    fmt = lambda x, f: "—" if x is None or x != x else format(x, f)  # noqa: E731
+    if r["study"] == "fig6":
+        t = Table(title=f"microbot evaluate --study fig6 ({r['vessel']})")
+        for col in ("controller", "runs", "reached", "slope (τ/a)", "intercept (τ)", "R²",
+                    "speed (a/τ)"):
+            t.add_column(col, justify="left" if col == "controller" else "right")
+        for f in r["fits"]:
+            t.add_row(f["controller"], str(f["runs"]), str(f["n"]), fmt(f["slope"], ".5f"),
+                      fmt(f["intercept"], ".3f"), fmt(f["r2"], ".3f"), fmt(f["speed"], ".1f"))
+        t.caption = f"lower bound: 1 / v_sp = {r['lower_bound_slope']:.5f} τ/a"
+    else:
+        t = Table(title=f"microbot evaluate --study {r['study']} ({r['max_steps']} steps a run)")
+        for col in ("setting", "controller", "runs", "success", "median arrival (τ)",
+                    "mean distance held (a)"):
+            t.add_column(col, justify="left" if col in ("setting", "controller") else "right")
+        for s in r["summary"]:
+            t.add_row(s["setting"], s["controller"], str(s["runs"]),
+                      fmt(s["success_rate"], ".0%"), fmt(s["median_arrival_time"], ".3f"),
+                      fmt(s["mean_hold_distance"], ".2f"))
+    out.print(t)
+    for name, path in r["outputs"].items():
+        out.print(f"{name}: {path}")
 
 
 def _render(r: dict) -> None:

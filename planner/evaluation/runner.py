@@ -48,17 +48,15 @@ def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = No
 def evaluate_cases(cases: Iterable[Case], controllers: tuple[str, ...],
                    model: Optional[str] = None, spacing: float = 1.0,
                    on_result: Optional[Callable[[list[dict]], None]] = None,
-                   mapper=None) -> list[dict]:
-    """All rows of all cases, in case order. ``mapper(fn, cases)`` runs them (default: serial)."""
+                   backend: str = "serial", workers: Optional[int] = None,
+                   ray_address: Optional[str] = None) -> list[dict]:
+    """All rows of all cases, in case order, whichever backend runs them."""
+    from planner.evaluation.executors import run_jobs
+
     job = functools.partial(run_case, controllers=controllers, model=model, spacing=spacing)
-    cases = list(cases)
-    results = mapper(job, cases) if mapper is not None else map(job, cases)
-    rows: list[dict] = []
-    for case_rows in results:
-        rows.extend(case_rows)
-        if on_result is not None:
-            on_result(case_rows)
-    return rows
+    results = run_jobs(job, list(cases), backend, workers, ray_address,
+                       name=lambda c: f"{c.name} seed {c.seed}", on_result=on_result)
+    return [row for case_rows in results for row in case_rows]
 
 
 def summarise(rows: list[dict]) -> list[dict]:

@@ -197,10 +197,18 @@ class GlobalPlanner:
         return self._cached(self._fields, int(source), lambda: distance_field(
             self.lattice, source, self.backend, nx_graph=self._nx))
 
-    def guide_field(self, target: int) -> DistanceField:
-        """Clearance-weighted distance field from node ``target`` (cached; scipy)."""
-        return self._cached(self._guide_fields, int(target), lambda: distance_field(
-            self.lattice, target, "scipy", weights=self.guide_weights()))
+    def guide_field(self, target: int, limit: Optional[float] = None) -> DistanceField:
+        """Clearance-weighted distance field from node ``target`` (cached; scipy).
+
+        ``limit`` (cost units, about a) stops the search there; a cached field searched at
+        least as far (or in full) is reused.
+        """
+        key = int(target)
+        have = self._guide_fields.get(key)
+        if have is not None and have.limit is not None and (limit is None or have.limit < limit):
+            del self._guide_fields[key]  # searched too short for this request
+        return self._cached(self._guide_fields, key, lambda: distance_field(
+            self.lattice, target, "scipy", weights=self.guide_weights(), limit=limit))
 
     @staticmethod
     def _cached(cache: OrderedDict, key: int, make) -> DistanceField:
@@ -237,14 +245,20 @@ class GlobalPlanner:
 
     # --- queries ------------------------------------------------------------------------------
 
-    def guide_path(self, position, target: Snap) -> np.ndarray:
+    def guide_path(self, position, target: Snap, limit: Optional[float] = None) -> np.ndarray:
         """Clearance-aware guide from ``position`` to the target, (K, 3), a (no new Dijkstra
-        once the target's guide field exists)."""
+        once the target's guide field exists).
+
+        ``limit`` bounds the target's guide search (cost units, about a; see
+        :meth:`guide_field`); a position beyond it falls back to a full search.
+        """
         p = np.asarray(position, dtype=float).reshape(3)
         if self.world.vessel.is_free:
             return np.stack([p, target.point])  # nothing to go around
-        gf = self.guide_field(target.node)
+        gf = self.guide_field(target.node, limit)
         s = self.snap(p, "position")
+        if gf.limit is not None and not gf.reachable(s.node):
+            gf = self.guide_field(target.node)
         if not gf.reachable(s.node):
             raise PlanningError(f"the target {_fmt(target.point)} cannot be reached from "
                                 f"{_fmt(p)}: they lie in parts of the free space that cells "

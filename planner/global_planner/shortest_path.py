@@ -68,6 +68,8 @@ class DistanceField:
     backend : str
     seconds : float
         Wall time of the Dijkstra, s.
+    limit : float or None
+        The search stopped at this distance (nodes beyond read as unreachable); None: none.
     """
 
     source: int
@@ -75,6 +77,7 @@ class DistanceField:
     predecessors: np.ndarray = field(repr=False)
     backend: str = "scipy"
     seconds: float = 0.0
+    limit: Optional[float] = None
 
     def reachable(self, node: int) -> bool:
         """Whether ``node`` is connected to the source."""
@@ -104,7 +107,7 @@ class DistanceField:
 
 def distance_field(lattice: Lattice, source: int, backend: str = "scipy",
                    weights: Optional[sp.csr_matrix] = None,
-                   nx_graph=None) -> DistanceField:
+                   nx_graph=None, limit: Optional[float] = None) -> DistanceField:
     """One Dijkstra from ``source`` over the lattice.
 
     Parameters
@@ -117,6 +120,10 @@ def distance_field(lattice: Lattice, source: int, backend: str = "scipy",
         Same sparsity as ``lattice.graph`` with other (positive) weights; scipy only.
     nx_graph : networkx.Graph, optional
         A graph from :func:`networkx_graph` to reuse (networkx only).
+    limit : float, optional
+        Stop the search at this distance (scipy only): distances and paths within it are
+        exact, nodes beyond are unreachable. A short leg then costs a fraction of a full
+        Dijkstra (the survey flies dozens of them).
     """
     import time
 
@@ -129,14 +136,17 @@ def distance_field(lattice: Lattice, source: int, backend: str = "scipy",
 
         graph = lattice.graph if weights is None else weights
         dist, pred = dijkstra(graph, directed=lattice.directed, indices=source,
-                              return_predecessors=True)
+                              return_predecessors=True,
+                              limit=np.inf if limit is None else float(limit))
         pred = pred.astype(np.int32, copy=False)
     else:
-        if weights is not None:
-            raise PlanningError("the networkx backend runs on the pure lattice lengths only")
+        if weights is not None or limit is not None:
+            raise PlanningError("the networkx backend runs full searches on the pure lattice "
+                                "lengths only")
         graph = nx_graph if nx_graph is not None else networkx_graph(lattice)
         dist, pred = _networkx_field(graph, lattice.nodes, source)
-    return DistanceField(source, dist, pred, backend, time.perf_counter() - t0)
+    return DistanceField(source, dist, pred, backend, time.perf_counter() - t0,
+                         None if limit is None else float(limit))
 
 
 def networkx_graph(lattice: Lattice, memory_budget: Optional[int] = None):

@@ -19,7 +19,7 @@ re-planned path (from :meth:`GlobalPlan.replan`). Lengths in a.
 from __future__ import annotations
 
 from collections import deque
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -72,14 +72,27 @@ class ProxyWaypoints:
         this is tracked over several steps.
     history : int
         Progress values remembered for :meth:`stalled`.
+    clear : callable, optional
+        ``clear(points (P, 3)) -> bool (P,)``, e.g. ``World.feasible``. When given, a proxy
+        the robot cannot reach in a straight line (a cell between them) is replaced by the
+        farthest path point between the robot's progress and that proxy that it can: a blind
+        controller then slides around the cell instead of pushing into it (a target within ℓ
+        behind a cell would otherwise hold it there for good). Off by default: the SPEC §6
+        proxy.
 
     Attributes
     ----------
     lookahead, resolution, window : float
     """
 
+    #: Sampling step of the straight-line test toward the proxy, a (an inflated cell is at
+    #: least 3 a thick, so no cell slips between two samples).
+    SIGHT_STEP = 0.5
+
     def __init__(self, path: np.ndarray, lookahead: float = 12.0, resolution: float = 0.5,
-                 window: Optional[float] = None, history: int = 1000):
+                 window: Optional[float] = None, history: int = 1000,
+                 clear: Optional[Callable[[np.ndarray], np.ndarray]] = None):
+        self.clear = clear
         if lookahead <= 0:
             raise ValueError(f"lookahead must be > 0 a (got {lookahead})")
         if resolution <= 0:
@@ -160,7 +173,7 @@ class ProxyWaypoints:
         ell = self.lookahead
         if np.linalg.norm(dense[last] - r) < ell:
             self._proxy = last
-            return dense[last].copy()
+            return self._in_sight(r, last)
         # Points closer along the path than ℓ - distance are closer than ℓ in space (triangle
         # inequality), so the search can start past them.
         skip = int(np.searchsorted(arc, arc[self._progress] + ell - self._distance, side="left"))
@@ -171,11 +184,35 @@ class ProxyWaypoints:
             far = np.nonzero(np.linalg.norm(dense[s:e] - r, axis=1) >= ell)[0]
             if far.size:
                 self._proxy = s + int(far[0])
-                return dense[self._proxy].copy()
+                return self._in_sight(r, self._proxy)
             s = e
             chunk *= 2
         self._proxy = last
-        return dense[last].copy()
+        return self._in_sight(r, last)
+
+    def _in_sight(self, r: np.ndarray, index: int) -> np.ndarray:
+        """``path[index]``, or with :attr:`clear` the farthest path point up to it that the
+        robot at ``r`` reaches in a straight line (the proxy index itself stays monotone)."""
+        dense = self._dense
+        if self.clear is None or self._segments_clear(r, dense[index:index + 1])[0]:
+            return dense[index].copy()
+        lo = self._progress
+        good = self._segments_clear(r, dense[lo:index])
+        if not good.any():  # wedged: nothing in sight, keep pushing for the proxy
+            return dense[index].copy()
+        return dense[lo + int(np.flatnonzero(good)[-1])].copy()
+
+    def _segments_clear(self, r: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """Whether each straight segment r → ends[m] is clear, bool (M,): one batch test of
+        samples at most SIGHT_STEP apart."""
+        if len(ends) == 0:
+            return np.zeros(0, dtype=bool)
+        span = float(np.linalg.norm(ends - r, axis=1).max())
+        n = max(int(np.ceil(span / self.SIGHT_STEP)), 1)
+        t = np.arange(1, n + 1) / n
+        pts = r + t[None, :, None] * (ends - r)[:, None, :]
+        ok = np.asarray(self.clear(pts.reshape(-1, 3)), dtype=bool).reshape(len(ends), n)
+        return ok.all(axis=1)
 
     # --- state for the hierarchical loop -----------------------------------------------------
 

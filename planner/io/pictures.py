@@ -29,7 +29,8 @@ def _cells_near(world, points: np.ndarray, radius: float):
     return np.nonzero(d <= radius)[0]
 
 
-def _draw_world(ax, world, route: np.ndarray, cell_radius: float = 14.0) -> None:
+def _draw_world(ax, world, route: np.ndarray, cell_radius: float = 14.0,
+                cell_alpha: float = 0.55) -> None:
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     from planner.geometry.rbc import Cells, cells_mesh
@@ -51,7 +52,7 @@ def _draw_world(ax, world, route: np.ndarray, cell_radius: float = 14.0) -> None
         sub = Cells(world.cells.centers[near], world.cells.axes[near], world.cells.scales[near])
         mesh = cells_mesh(sub, n_radial=6, n_angle=14)
         tris = _view(mesh.vertices)[mesh.faces]
-        coll = Poly3DCollection(tris, facecolor=(0.75, 0.1, 0.15, 0.55), edgecolor="none")
+        coll = Poly3DCollection(tris, facecolor=(0.75, 0.1, 0.15, cell_alpha), edgecolor="none")
         ax.add_collection3d(coll)
 
 
@@ -122,9 +123,7 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
 
 def movie_run(world, result, path: str | Path, frames: int = 80, fps: int = 12) -> None:
     """An animated GIF of the run: the robot's track growing along the route."""
-    from matplotlib.animation import FuncAnimation, PillowWriter
-
-    from planner.io.atomic import atomic_path
+    from matplotlib.animation import FuncAnimation
 
     rec = result.record.arrays()
     traj = rec["position"]
@@ -152,8 +151,26 @@ def movie_run(world, result, path: str | Path, frames: int = 80, fps: int = 12) 
         return line, dot, title
 
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
-    with atomic_path(path) as tmp:
-        anim.save(str(tmp), writer=PillowWriter(fps=fps), dpi=80,
-                  savefig_kwargs={"format": "gif"})
+    save_animation(anim, path, fps)
     plt.close(fig)
+
+
+def save_animation(anim, path: str | Path, fps: int = 12, dpi: int = 80) -> None:
+    """Write an animation as a GIF, atomically.
+
+    Pillow picks the format from the file name and matplotlib (3.8+) refuses a ``format``
+    argument per frame, so the temporary file keeps the ``.gif`` suffix.
+    """
+    import os
+
+    from matplotlib.animation import PillowWriter
+
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.partial{path.suffix or '.gif'}")
+    try:
+        anim.save(str(tmp), writer=PillowWriter(fps=fps), dpi=dpi)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 

@@ -124,8 +124,12 @@ def _load_safetensors(path: Path, expect: NetworkConfig | None) -> Policy:
 def _load_checkpoint(path: Path, expect: NetworkConfig | None) -> Policy:
     import pickle
 
+    import warnings
+
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():  # a refused payload is our message, not torch's
+            warnings.simplefilter("ignore")
+            ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, OSError) as exc:
         first = str(exc).strip().splitlines()[0][:100] if str(exc).strip() else type(exc).__name__
         raise ModelError(

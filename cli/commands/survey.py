@@ -1,0 +1,118 @@
+"""`microbot survey`: fly a tour that brings the whole vessel into the sensor's view."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from cli.common import (JSON_HELP, VESSEL_HELP, check_positive, check_writable_dir, command,
+                        emit, fail, out, parse_vector, progress)
+from cli.scenes import build_world, scene_with_overrides
+
+
+@command
+def survey(
+    vessel: Path = typer.Option(..., "--vessel", help=VESSEL_HELP),
+    seed: int = typer.Option(0, "--seed", help="Seeds the robot's initial heading and its "
+                             "Brownian noise (cells come from the scene's rbc.seed)."),
+    max_steps: int = typer.Option(3000, "--max-steps", help="Control-step budget of the "
+                                  "whole survey (each step lasts robot.control_dt τ)."),
+    pattern: str = typer.Option("tour", "--pattern", help="tour (lattice waypoints a sensor "
+                                "width apart, ordered into a short tour) or helix (concentric "
+                                "helices about the axis, like the SI's Movie S4)."),
+    controller: str = typer.Option("greedy", "--controller", help="greedy (turn toward the "
+                                   "waypoint, blind) or policy (the pretrained DDPG actor)."),
+    model: Optional[Path] = typer.Option(None, "--model", help="Policy file (default: the "
+                                         "shipped models/policy.safetensors)."),
+    start: Optional[str] = typer.Option(None, "--start", help="X,Y,Z in a (default: the "
+                                        "scene's start)."),
+    waypoint_spacing: Optional[float] = typer.Option(
+        None, "--waypoint-spacing", help="Largest distance between neighbouring waypoints, a "
+        "(default: the sensor's width 27.5 a for the tour, 19.4 a for the helix)."),
+    visit_radius: float = typer.Option(3.0, "--visit-radius", help="A waypoint is visited "
+                                       "when the robot comes this close, a."),
+    spacing: float = typer.Option(1.0, "--spacing", help="Lattice spacing h, a."),
+    lookahead: float = typer.Option(12.0, "--lookahead", help="Proxy-target look-ahead ℓ, a."),
+    out_dir: Optional[Path] = typer.Option(None, "--out", help="Folder for trajectory.csv, "
+                                           "waypoints.csv, tour.csv, summary.json, survey.png "
+                                           "and scene.glb."),
+    movie: bool = typer.Option(False, "--movie", help="Also write movie.gif (needs --out)."),
+    as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+):
+    """Survey a vessel: visit waypoints chosen so that every part of its free volume comes
+    inside the robot's 27.5 a sensor cube, in a short tour planned on lattice shortest
+    paths, flown with the hierarchical loop.
+
+    coverage is the fraction of the feasible lattice nodes that fell inside at least one
+    sensor frame the robot took; lower_bound_time is the tour's shortest-path length over
+    v_sp, the time a robot that never turns, bumps or drifts would need. Lengths in a, times
+    in τ.
+    """
+    from planner.survey import PATTERNS, SurveyConfig, SurveyError, run_survey
+
+    if pattern not in PATTERNS:
+        fail(f"--pattern: expected {' or '.join(PATTERNS)} (got {pattern!r})")
+    if controller not in ("policy", "greedy"):
+        fail(f"--controller: expected greedy or policy (got {controller!r})")
+    if max_steps < 0:
+        fail(f"--max-steps: must be >= 0 (got {max_steps})")
+    if seed < 0:
+        fail(f"--seed: must be >= 0 (got {seed})")
+    for value, name in ((waypoint_spacing, "--waypoint-spacing"),
+                        (visit_radius, "--visit-radius"), (spacing, "--spacing"),
+                        (lookahead, "--lookahead")):
+        check_positive(value, name)
+    if movie and out_dir is None:
+        fail("--movie: needs --out DIR to write the movie into")
+    check_writable_dir(out_dir)
+    config = SurveyConfig(pattern=pattern, max_steps=max_steps,
+                          waypoint_spacing=waypoint_spacing, visit_radius=visit_radius,
+                          lookahead=lookahead, spacing=spacing)
+    try:
+        config.validate()
+    except SurveyError as exc:  # name the option as the user typed it
+        fail(f"--{exc}")
+    spec = scene_with_overrides(vessel, parse_vector(start, "--start"))
+    if spec.vessel.kind == "free":
+        fail(f"--vessel {vessel}: free space is unbounded, there is no volume to survey; "
+             "give a straight or curved vessel")
+    policy = None
+    if controller == "policy":
+        from planner.local.policy_io import load_policy
+
+        policy = load_policy(model)  # before any slow work: a missing model fails fast
+    world = build_world(spec)
+    with progress() as bar:
+        task = bar.add_task("planning the survey", total=max_steps)
+        result = run_survey(world, spec, controller, policy, seed=seed, config=config,
+                            on_step=lambda k: bar.update(task, completed=k),
+                            on_stage=lambda s: bar.update(task, description=s))
+    summary = {**result.summary(), "scene": str(vessel)}
+    outputs = {}
+    if out_dir is not None:
+        from planner.io.survey_outputs import write_survey_outputs
+
+        outputs = write_survey_outputs(out_dir, world, result, summary, spec.robot.v_sp,
+                                       spec.robot.control_dt, movie=movie)
+    emit({**summary, "outputs": outputs}, as_json, _render)
+
+
+def _render(r: dict) -> None:
+    from rich.table import Table
+
+    t = Table(title=f"microbot survey ({r['pattern']}, {r['controller']} controller)",
+              show_header=False)
+    t.add_row("coverage", f"{100 * r['coverage']:.2f} % of the feasible volume "
+              f"({r['covered_nodes']:,} of {r['nodes']:,} lattice nodes)")
+    t.add_row("waypoints visited", f"{r['visited']} / {r['waypoints']}")
+    t.add_row("steps / time", f"{r['steps']} / {r['time']:.3g} τ")
+    lb = r["lower_bound_time"]
+    t.add_row("lower bound", "—" if lb is None else
+              f"{lb:.3g} τ (tour of {r['tour_length']:.4g} a at v_sp)")
+    t.add_row("time / lower bound", "—" if r["time_ratio"] is None else f"{r['time_ratio']:.3f}")
+    t.add_row("collisions / re-plans", f"{r['collisions']} / {r['replans']}")
+    for name, path in r["outputs"].items():
+        t.add_row(name, path)
+    out.print(t)

@@ -1,0 +1,245 @@
+"""What ``microbot survey --out DIR`` leaves: the flight, the tour, a summary, a picture, a 3D
+scene and (optionally) a movie — written into a staging folder and moved into place only when
+all succeeded.
+
+Files
+-----
+trajectory.csv
+    One row per recorded control step (row 0 the start): the run columns of
+    :data:`planner.io.outputs.TRAJECTORY_COLUMNS` (``distance`` is to the waypoint being flown
+    to) plus ``waypoint`` (its tour index) and ``coverage`` (fraction seen so far).
+waypoints.csv
+    The tour in flying order: ``order, x, y, z, visited, visit_step, visit_time, leg_length,
+    leg_lattice_length`` (the leg ends at the waypoint; lengths a, time τ).
+tour.csv
+    The tour's shortest path as a polyline, ``index, x, y, z``.
+summary.json, survey.png, scene.glb (parts vessel, cells, tour, waypoints, trajectory),
+movie.gif.
+
+Lengths in a, times in τ.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from planner.global_planner.pairs import json_safe
+from planner.io.atomic import staged_directory
+from planner.io.outputs import TRAJECTORY_COLUMNS
+from planner.io.plots import plt, save_figure
+
+SURVEY_TRAJECTORY_COLUMNS = TRAJECTORY_COLUMNS + ["waypoint", "coverage"]
+WAYPOINT_COLUMNS = ["order", "x", "y", "z", "visited", "visit_step", "visit_time",
+                    "leg_length", "leg_lattice_length"]
+TOUR_COLUMNS = ["index", "x", "y", "z"]
+WAYPOINT_RGBA = (40, 160, 60, 255)
+
+
+def write_survey_trajectory(path: Path, result) -> None:
+    r = result.record.arrays()
+    rows = np.column_stack([
+        np.arange(len(r["t"])), r["t"], r["position"], r["orientation"], r["action"],
+        r["proxy"], r["distance"], r["collisions"], r["replans"].astype(int),
+        result.row_waypoint, result.coverage_curve,
+    ])
+    ints = {0, 14, 15, 16}  # step, collisions, replanned, waypoint
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(SURVEY_TRAJECTORY_COLUMNS)
+        for row in rows:
+            w.writerow([int(v) if i in ints else repr(float(v)) for i, v in enumerate(row)])
+
+
+def write_waypoints(path: Path, result, control_dt: float) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(WAYPOINT_COLUMNS)
+        for k, p in enumerate(result.waypoints):
+            step = int(result.visit_step[k])
+            w.writerow([k, *map(float, p), int(step >= 0), step,
+                        step * control_dt if step >= 0 else "", float(result.leg_lengths[k]),
+                        float(result.leg_lattice_lengths[k])])
+
+
+def write_tour(path: Path, result) -> None:
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(TOUR_COLUMNS)
+        for i, p in enumerate(result.tour_path):
+            w.writerow([i, *map(float, p)])
+
+
+def write_survey_glb(path: Path, world, result) -> None:
+    """Named parts: vessel, cells, tour, waypoints, trajectory."""
+    import trimesh
+
+    from planner.geometry.mesh import (PATH_RGBA, TRAJECTORY_RGBA, export_meshes,
+                                       polyline_mesh, world_parts)
+
+    parts = world_parts(world)
+    parts["tour"] = (polyline_mesh(result.tour_path, radius=0.35), PATH_RGBA)
+    ball = trimesh.creation.icosphere(subdivisions=1, radius=1.2)
+    balls = [ball.copy().apply_translation(p) for p in result.waypoints]
+    parts["waypoints"] = (trimesh.util.concatenate(balls), WAYPOINT_RGBA)
+    parts["trajectory"] = (polyline_mesh(result.record.arrays()["position"], radius=0.5),
+                           TRAJECTORY_RGBA)
+    export_meshes(parts, path)
+
+
+def plot_survey(world, result, path, v_sp: float, control_dt: float, title: str = "") -> None:
+    """The survey picture: the vessel with the tour and the trajectory (3D), beside the
+    coverage against time with the lower bound marked."""
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection
+
+    from planner.io.pictures import _draw_world, _label_axes, _view
+
+    rec = result.record.arrays()
+    traj, t = rec["position"], rec["t"]
+
+    lo, hi = world.vessel.bounds()
+    # A long vessel gets the full width for its 3D view, the coverage below it (like
+    # plot_run); a stubby one sits beside its coverage.
+    long = (hi[2] - lo[2]) > 2.0 * max(hi[0] - lo[0], hi[1] - lo[1])
+    if long:
+        fig = plt.figure(figsize=(13, 7.8))
+        ax = fig.add_axes((-0.08, 0.3, 1.08, 0.64), projection="3d")
+        cax, cov_box = (0.94, 0.45, 0.012, 0.4), (0.08, 0.08, 0.84, 0.27)
+    else:
+        fig = plt.figure(figsize=(14, 7.2))
+        ax = fig.add_axes((-0.04, 0.02, 0.64, 0.9), projection="3d")
+        cax, cov_box = (0.55, 0.25, 0.01, 0.5), (0.68, 0.12, 0.3, 0.74)
+    # Faint cells: in a survey they fill the picture, and the route is what it is about, so
+    # the route is drawn over them (no depth sorting) in its true colours.
+    ax.computed_zorder = False
+    _draw_world(ax, world, np.concatenate([traj, result.tour_path]), cell_radius=20.0,
+                cell_alpha=0.12)
+    ax.plot(*_view(result.tour_path).T, color="tab:blue", lw=1.2, ls="--", alpha=0.9,
+            label="tour (shortest path)", zorder=3)
+    norm = Normalize(0.0, max(float(t[-1]) if len(t) else 1.0, 1e-9))
+    shown = _view(traj)
+    if len(shown) > 1:
+        segs = np.stack([shown[:-1], shown[1:]], axis=1)
+        ax.add_collection3d(Line3DCollection(segs, colors=plt.cm.viridis(norm(t[1:])),
+                                             linewidths=1.6, zorder=4))
+    sc = ScalarMappable(norm=norm, cmap="viridis")
+    ax.plot([], [], color=plt.cm.viridis(0.6), lw=1.6, label="trajectory (colour: time)")
+    seen = result.visit_step >= 0
+    if seen.any():
+        ax.scatter(*_view(result.waypoints[seen]).T, color="tab:green", s=28, marker="o",
+                   edgecolor="black", linewidth=0.4, depthshade=False, label="waypoint, visited",
+                   zorder=5)
+    if (~seen).any():
+        ax.scatter(*_view(result.waypoints[~seen]).T, color="tab:red", s=40, marker="X",
+                   depthshade=False, label="waypoint, missed", zorder=5)
+    ax.scatter(*_view(result.start), color="black", s=50, marker="o", label="start", zorder=6)
+    box = _view(np.concatenate([traj, result.tour_path, np.array(world.vessel.bounds())]))
+    b_lo, b_hi = box.min(axis=0) - 3.0, box.max(axis=0) + 3.0
+    ax.set_xlim(b_lo[0], b_hi[0])
+    ax.set_ylim(b_lo[1], b_hi[1])
+    ax.set_zlim(b_lo[2], b_hi[2])
+    # mplot3d fits a box for any rotation, which leaves a long one a fraction of the width.
+    ax.set_box_aspect(tuple(b_hi - b_lo), zoom=1.45 if long else 1.0)
+    _label_axes(ax)
+    if long:
+        ax.view_init(elev=16, azim=-86)
+        ax.set_proj_type("ortho")
+        for artist in ax.collections + ax.lines:  # zoomed: keep the ends of the vessel
+            artist.set_clip_on(False)
+    else:
+        ax.view_init(elev=18, azim=-70)
+    ax.legend(loc="upper left", fontsize=10, bbox_to_anchor=(0.06, 1.0))
+    cb = fig.colorbar(sc, cax=fig.add_axes(cax))
+    cb.set_label("time (τ)", fontsize=11)
+
+    ax2 = fig.add_axes(cov_box)
+    ax2.plot(t, 100 * result.coverage_curve, color="tab:green", lw=2)
+    lb = result.lower_bound_time
+    if np.isfinite(lb) and lb > 0:
+        ax2.axvline(lb, color="gray", ls=":", lw=1.5, label=f"lower bound {lb:.1f} τ")
+        ax2.axvline(1.5 * lb, color="tab:orange", ls="--", lw=1.2,
+                    label=f"1.5 × lower bound {1.5 * lb:.1f} τ")
+    ax2.axhline(95, color="tab:red", ls="--", lw=1, label="95 % coverage")
+    ax2.set_xlabel("time (τ)", fontsize=12)
+    ax2.set_ylabel("feasible volume seen by the sensor (%)", fontsize=12)
+    ax2.set_ylim(0, 101)
+    ax2.set_xlim(0, max(float(t[-1]) if len(t) else 0.0, 1.5 * lb if np.isfinite(lb) else 0.0)
+                 * 1.02 + 1e-9)
+    ax2.grid(alpha=0.3)
+    ax2.tick_params(labelsize=11)
+    ax2.legend(fontsize=10, loc="lower right")
+    ratio = result.time_ratio
+    ax2.set_title(f"coverage {100 * result.coverage:.1f} % in {result.time:.1f} τ"
+                  + (f" ({ratio:.2f} × lower bound)" if ratio is not None else ""), fontsize=12)
+    kind = world.vessel.spec
+    vessel = (f"R {kind.radius:g}, L {kind.length:g}" if kind.kind == "straight"
+              else f"curved, L {kind.length:g}")
+    fig.suptitle(title or f"Survey ({result.pattern}, {result.controller} controller): {vessel}, "
+                 f"{len(world.cells)} cells, {result.visited}/{len(result.waypoints)} waypoints "
+                 f"visited, {result.steps} steps", fontsize=13, x=0.5, y=0.985)
+    save_figure(fig, path, dpi=130)
+
+
+def movie_survey(world, result, path, frames: int = 90, fps: int = 12) -> None:
+    """An animated GIF of the survey: the track growing, with the coverage so far."""
+    from matplotlib.animation import FuncAnimation
+
+    from planner.io.pictures import _draw_world, _equal_box, _label_axes, _view, save_animation
+
+    rec = result.record.arrays()
+    traj = rec["position"]
+    fig = plt.figure(figsize=(7, 6.4))
+    ax = fig.add_subplot(1, 1, 1, projection="3d")
+    ax.computed_zorder = False  # the track over the (faint) cells, as in the picture
+    _draw_world(ax, world, np.concatenate([traj, result.tour_path]), cell_radius=20.0,
+                cell_alpha=0.12)
+    ax.scatter(*_view(result.waypoints).T, color="tab:green", s=12, depthshade=False,
+               zorder=3)
+    _equal_box(ax, _view(np.concatenate([traj, np.array(world.vessel.bounds())])))
+    _label_axes(ax)
+    ax.view_init(elev=18, azim=-70)
+    (line,) = ax.plot([], [], [], color="tab:blue", lw=1.4, zorder=4)
+    (dot,) = ax.plot([], [], [], "o", color="black", ms=5, zorder=5)
+    title = ax.set_title("")
+    idx = np.unique(np.linspace(0, len(traj) - 1, frames).astype(int))
+    shown = _view(traj)
+
+    def draw(k: int):
+        i = idx[k]
+        line.set_data_3d(shown[: i + 1, 0], shown[: i + 1, 1], shown[: i + 1, 2])
+        dot.set_data_3d(shown[i:i + 1, 0], shown[i:i + 1, 1], shown[i:i + 1, 2])
+        title.set_text(f"t = {rec['t'][i]:.1f} τ, coverage {100 * result.coverage_curve[i]:.0f} %")
+        return line, dot, title
+
+    anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
+    save_animation(anim, path, fps)
+    plt.close(fig)
+
+
+def write_survey_outputs(out_dir: Path, world, result, summary: dict, v_sp: float,
+                         control_dt: float, movie: bool = False) -> dict[str, str]:
+    """Write every survey output into ``out_dir`` (atomically, all or nothing); returns
+    name → final path."""
+    out_dir = Path(out_dir)
+    names = {"trajectory": "trajectory.csv", "waypoints": "waypoints.csv", "tour": "tour.csv",
+             "summary": "summary.json", "picture": "survey.png", "scene": "scene.glb"}
+    if movie:
+        names["movie"] = "movie.gif"
+    outputs = {k: str(out_dir / v) for k, v in names.items()}
+    with staged_directory(out_dir) as stage:
+        write_survey_trajectory(stage / names["trajectory"], result)
+        write_waypoints(stage / names["waypoints"], result, control_dt)
+        write_tour(stage / names["tour"], result)
+        write_survey_glb(stage / names["scene"], world, result)
+        plot_survey(world, result, stage / names["picture"], v_sp, control_dt)
+        if movie:
+            movie_survey(world, result, stage / names["movie"])
+        (stage / names["summary"]).write_text(json.dumps(
+            json_safe({**summary, "outputs": outputs}), indent=2, allow_nan=False,
+            default=float))
+    return outputs

@@ -1,0 +1,72 @@
+"""Sweeps on serial, process and Ray backends give identical results; failures name the job."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from planner.evaluation.executors import JobError, run_jobs
+
+runner = CliRunner()
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def _fails_on_three(x: int) -> int:
+    if x == 3:
+        raise ValueError("three is not allowed")
+    return x
+
+
+def _dies_on_two(x: int) -> int:
+    if x == 2:
+        os._exit(17)
+    return x
+
+
+def test_process_backend_keeps_order_and_names_failures():
+    assert run_jobs(_square, range(7), "process", workers=2) == [x * x for x in range(7)]
+    with pytest.raises(JobError, match="job item-3 failed: ValueError: three is not allowed"):
+        run_jobs(_fails_on_three, range(5), "process", workers=2, name=lambda x: f"item-{x}")
+    with pytest.raises(JobError, match="job item-2 failed: its worker process died \\(twice\\)"):
+        run_jobs(_dies_on_two, range(4), "process", workers=2, name=lambda x: f"item-{x}")
+    with pytest.raises(JobError, match="job 3 failed"):
+        run_jobs(_fails_on_three, range(5), "serial")
+
+
+def _evaluate(*extra):
+    res = runner.invoke(app, ["evaluate", "--suite", "free-8", "--seeds", "1",
+                              "--controller", "greedy", "--json", *extra])
+    assert res.exit_code == 0, res.output
+    return json.loads(res.stdout)
+
+
+def test_process_backend_gives_the_serial_json():
+    assert _evaluate("--backend", "process", "--workers", "2") == _evaluate()
+
+
+ray = pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'microbot[ray]'")
+
+
+def test_ray_backend_gives_the_serial_json_and_names_failures():
+    import sys
+
+    serial = _evaluate()
+    # Ray's workers cannot import this test module: ship its functions by value.
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    # One local cluster for the whole test (starting one costs a minute on a busy machine);
+    # the CLI joins it instead of starting its own.
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        assert _evaluate("--backend", "ray", "--workers", "2") == serial
+        assert run_jobs(_square, range(5), "ray") == [x * x for x in range(5)]
+        with pytest.raises(JobError, match="job item-3 failed: ValueError"):
+            run_jobs(_fails_on_three, range(5), "ray", name=lambda x: f"item-{x}")
+    finally:
+        ray.shutdown()
