@@ -73,25 +73,34 @@ def test_parse_scene_accepts_or_names_the_key(data):
     assert spec.robot.substeps > 0 and spec.robot.control_dt > 0 and spec.robot.r_vw > 0
 
 
+def mostly(valid, invalid):
+    """Valid values three times in four: the success paths need exercising too."""
+    return st.one_of(valid, valid, valid, invalid)
+
+
 small_vessel = st.fixed_dictionaries({
     "kind": st.sampled_from(["straight", "curved", "free"]),
 }, optional={
-    "radius": st.one_of(st.floats(-5, 16), st.integers(-3, 16), junk),
-    "length": st.one_of(st.floats(-5, 60), junk),
+    "radius": mostly(st.floats(8, 16), st.one_of(st.floats(-5, 8), junk)),
+    "length": mostly(st.floats(20, 60), st.one_of(st.floats(-5, 20), junk)),
     "r_avg": st.floats(0, 14), "r0": st.floats(-2, 8), "r1": st.floats(0, 10),
 })
 small_scene = st.fixed_dictionaries({"vessel": small_vessel}, optional={
-    "rbc": st.fixed_dictionaries({"volume_fraction": st.one_of(st.floats(0, 0.2), junk)},
+    "rbc": st.fixed_dictionaries({"volume_fraction": mostly(st.floats(0, 0.12), junk)},
                                  optional={"seed": st.integers(0, 5)}),
-    "robot": st.fixed_dictionaries({}, optional={"v_sp": st.floats(-10, 200),
-                                                 "substeps": st.integers(-2, 50),
-                                                 "noise": junk}),
-    "start": vec,
+    "robot": st.fixed_dictionaries({}, optional={"v_sp": mostly(st.floats(0, 200),
+                                                                st.floats(-10, 0)),
+                                                 "substeps": mostly(st.integers(1, 50),
+                                                                    st.integers(-2, 0)),
+                                                 "noise": mostly(st.booleans(), junk)}),
 })
-coordinate = st.one_of(
-    st.lists(st.one_of(st.floats(-60, 60), st.sampled_from([float("nan"), float("inf")])),
-             min_size=3, max_size=3).map(lambda v: ",".join(str(x) for x in v)),
-    st.text(alphabet="0123456789,.-eanif ", max_size=12),
+coordinate = mostly(
+    st.lists(st.floats(-3, 3), min_size=2, max_size=2).map(
+        lambda v: f"{v[0]},{v[1]},{10.0}"),
+    st.one_of(
+        st.lists(st.one_of(st.floats(-60, 60), st.sampled_from([float("nan"), float("inf")])),
+                 min_size=3, max_size=3).map(lambda v: ",".join(str(x) for x in v)),
+        st.text(alphabet="0123456789,.-eanif ", max_size=12)),
 )
 
 

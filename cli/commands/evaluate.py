@@ -224,13 +224,18 @@ def _render_study(r: dict) -> None:
 def _render(r: dict) -> None:
     from rich.table import Table
 
-    t = Table(title="microbot evaluate")
-    for col in ("suite", "controller", "runs", "success", "median steps", "time ratio",
-                "collisions/step", "re-plans/run"):
-        t.add_column(col, justify="left" if col in ("suite", "controller") else "right")
+    from rich import box
+
+    t = Table(title="microbot evaluate", box=box.SIMPLE_HEAD, padding=(0, 1))
+    t.add_column("suite", no_wrap=True)
+    t.add_column("ctrl", no_wrap=True)
+    for col in ("runs", "success", "steps", "t ratio", "coll/step", "replans"):
+        t.add_column(col, justify="right", no_wrap=True)
     fmt = lambda x, f: "—" if x is None or x != x else format(x, f)  # noqa: E731
     for s in r["suites"]:
         t.add_row(s["name"], s["controller"], str(s["runs"]), fmt(s["success_rate"], ".0%"),
                   fmt(s["median_steps"], ".0f"), fmt(s["time_ratio"], ".3f"),
                   fmt(s["collisions_per_step"], ".3f"), fmt(s["replans"], ".2f"))
     out.print(t)
+    out.print("steps: median of successful runs; t ratio: steps × control_dt × v_sp / shortest "
+              "path (1 = ideal); coll/step: reverted substeps per control step")

@@ -86,6 +86,12 @@ class TrainConfig:
     preactivation_l2: float = 0.0
     """Weight of the mean squared pre-tanh output in the actor loss: keeps the actor out of
     tanh saturation, where the critic's gradient vanishes and the policy freezes at ±1."""
+    target_noise: float = 0.0
+    """Standard deviation of Gaussian noise (clipped to ±2.5σ) added to the target actor's
+    action in the critic target (TD3's target smoothing; 0: plain DDPG)."""
+    policy_delay: int = 1
+    """Update the actor (and the targets) once every this many critic updates (TD3 uses 2;
+    1: plain DDPG)."""
     learning_starts: int = 2_000
     """Transitions in replay before the first update."""
     updates_per_step: float = 1.0
@@ -193,6 +199,7 @@ class TrainConfig:
             "total_updates", "n_robots", "max_steps", "success_radius", "batch_size",
             "replay_size", "actor_lr", "critic_lr", "tau", "sensor_width", "sensor_pixel",
             "conv1_filters", "conv2_filters", "goal_units", "merge_units", "curriculum_scale",
+            "policy_delay",
             "curriculum_decay", "checkpoint_every", "log_every", "threads",
         ]
         for key in positive:
@@ -200,6 +207,8 @@ class TrainConfig:
                 raise MicrobotError(f"{source}: {key}: must be > 0 (got {getattr(self, key)})")
         if self.sensor_width % 2 == 0:
             raise MicrobotError(f"{source}: sensor_width: must be odd (got {self.sensor_width})")
+        if self.target_noise < 0:
+            raise MicrobotError(f"{source}: target_noise: must be >= 0 (got {self.target_noise})")
         if not 0 <= self.gamma < 1:
             raise MicrobotError(f"{source}: gamma: must be in [0, 1) (got {self.gamma})")
         if not 0 <= self.random_action_prob <= 1:

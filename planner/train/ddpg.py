@@ -82,6 +82,7 @@ class Agent:
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr)
         self._actor_params = list(self.actor.parameters())
         self._critic_params = list(self.critic.parameters())
+        self._critic_updates = 0
 
     def _tensor(self, x: np.ndarray, dtype=torch.float32) -> torch.Tensor:
         return torch.as_tensor(x, dtype=dtype, device=self.device)
@@ -102,7 +103,12 @@ class Agent:
         reward, done = self._tensor(batch.reward), self._tensor(batch.done)
 
         with torch.inference_mode():
-            q_next = self.critic_target(img1, g1, self.actor_target(img1, g1))
+            a_next = self.actor_target(img1, g1)
+            if cfg.target_noise:
+                noise = (torch.randn_like(a_next) * cfg.target_noise).clamp_(
+                    -2.5 * cfg.target_noise, 2.5 * cfg.target_noise)
+                a_next = (a_next + noise).clamp_(-1.0, 1.0)
+            q_next = self.critic_target(img1, g1, a_next)
             # Rewards are 0/1 and reaching the goal ends the episode, so Q lies in [0, 1].
             target = (reward + cfg.gamma * (1.0 - done) * q_next).clamp_(0.0, 1.0)
         target = target.clone()
@@ -112,6 +118,13 @@ class Agent:
         features = self.critic.trunk(img0)
         q = self.critic.head(features, g0, action)
         critic_loss = F.mse_loss(q, target)
+        self._critic_updates += 1
+        if self._critic_updates % cfg.policy_delay:
+            self.critic_opt.zero_grad(set_to_none=True)
+            critic_loss.backward(inputs=self._critic_params)
+            self.critic_opt.step()
+            return {"critic_loss": float(critic_loss.detach()), "actor_loss": math.nan,
+                    "q_mean": float(q.detach().mean())}
         pre = self.actor.preactivation(self.actor.trunk(img0), g0)
         pi = torch.tanh(pre)
         actor_loss = -self.critic.head(features.detach(), g0, pi).mean()
@@ -439,7 +452,7 @@ class Trainer:
             "success_rate": round(self._success_rate(), 4),
             "mean_steps": round(float(np.mean(steps)), 2) if steps else math.nan,
             "critic_loss": float(np.mean([x["critic_loss"] for x in losses])),
-            "actor_loss": float(np.mean([x["actor_loss"] for x in losses])),
+            "actor_loss": float(np.nanmean([x["actor_loss"] for x in losses])),
             "q_mean": float(np.mean([x["q_mean"] for x in losses])),
             "updates_per_second": round(rate, 2),
             "eval_success": math.nan,
