@@ -123,8 +123,6 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
 
 def movie_run(world, result, path: str | Path, frames: int = 80, fps: int = 12) -> None:
     """An animated GIF of the run: the robot's track growing along the route."""
-    from matplotlib.animation import FuncAnimation
-
     rec = result.record.arrays()
     traj = rec["position"]
     route = np.concatenate([traj, result.plan.path])
@@ -136,18 +134,29 @@ def movie_run(world, result, path: str | Path, frames: int = 80, fps: int = 12) 
     box = route if world.vessel.is_free else np.concatenate([route, np.array(world.vessel.bounds())])
     _equal_box(ax, _view(box))
     _label_axes(ax)
-    (line,) = ax.plot([], [], [], color="tab:green", lw=1.5)
-    (dot,) = ax.plot([], [], [], "o", color="black", ms=4)
+    animate_track(fig, ax, traj, lambda i: f"t = {rec['t'][i]:.2f} τ", path, frames, fps,
+                  color="tab:green")
+
+
+def animate_track(fig, ax, traj: np.ndarray, caption, path: str | Path, frames: int, fps: int,
+                  color: str = "tab:green", zorder: float = 2) -> None:
+    """Animate a trajectory (T, 3) growing over a drawn 3D scene and save it as a GIF.
+
+    ``caption(i)`` gives the title at trajectory row i.
+    """
+    from matplotlib.animation import FuncAnimation
+
+    (line,) = ax.plot([], [], [], color=color, lw=1.5, zorder=zorder)
+    (dot,) = ax.plot([], [], [], "o", color="black", ms=4, zorder=zorder + 1)
     title = ax.set_title("")
     idx = np.unique(np.linspace(0, len(traj) - 1, frames).astype(int))
-
     shown = _view(traj)
 
     def draw(k: int):
         i = idx[k]
         line.set_data_3d(shown[: i + 1, 0], shown[: i + 1, 1], shown[: i + 1, 2])
         dot.set_data_3d(shown[i : i + 1, 0], shown[i : i + 1, 1], shown[i : i + 1, 2])
-        title.set_text(f"t = {rec['t'][i]:.2f} τ")
+        title.set_text(caption(i))
         return line, dot, title
 
     anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)

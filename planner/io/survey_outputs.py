@@ -187,9 +187,7 @@ def plot_survey(world, result, path, v_sp: float, control_dt: float, title: str 
 
 def movie_survey(world, result, path, frames: int = 90, fps: int = 12) -> None:
     """An animated GIF of the survey: the track growing, with the coverage so far."""
-    from matplotlib.animation import FuncAnimation
-
-    from planner.io.pictures import _draw_world, _equal_box, _label_axes, _view, save_animation
+    from planner.io.pictures import _draw_world, _equal_box, _label_axes, _view, animate_track
 
     rec = result.record.arrays()
     traj = rec["position"]
@@ -203,22 +201,10 @@ def movie_survey(world, result, path, frames: int = 90, fps: int = 12) -> None:
     _equal_box(ax, _view(np.concatenate([traj, np.array(world.vessel.bounds())])))
     _label_axes(ax)
     ax.view_init(elev=18, azim=-70)
-    (line,) = ax.plot([], [], [], color="tab:blue", lw=1.4, zorder=4)
-    (dot,) = ax.plot([], [], [], "o", color="black", ms=5, zorder=5)
-    title = ax.set_title("")
-    idx = np.unique(np.linspace(0, len(traj) - 1, frames).astype(int))
-    shown = _view(traj)
-
-    def draw(k: int):
-        i = idx[k]
-        line.set_data_3d(shown[: i + 1, 0], shown[: i + 1, 1], shown[: i + 1, 2])
-        dot.set_data_3d(shown[i:i + 1, 0], shown[i:i + 1, 1], shown[i:i + 1, 2])
-        title.set_text(f"t = {rec['t'][i]:.1f} τ, coverage {100 * result.coverage_curve[i]:.0f} %")
-        return line, dot, title
-
-    anim = FuncAnimation(fig, draw, frames=len(idx), blit=False)
-    save_animation(anim, path, fps)
-    plt.close(fig)
+    animate_track(
+        fig, ax, traj,
+        lambda i: f"t = {rec['t'][i]:.1f} τ, coverage {100 * result.coverage_curve[i]:.0f} %",
+        path, frames, fps, color="tab:blue", zorder=4)
 
 
 def write_survey_outputs(out_dir: Path, world, result, summary: dict, v_sp: float,
