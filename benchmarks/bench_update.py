@@ -9,7 +9,7 @@ they see the same machine load.
   critic forward and backward.
 - fast: planner.train.ddpg.Agent.update — the exact binary-image fast path of
   planner.local.networks, the critic's image features shared by both losses, target networks
-  in inference mode.
+  evaluated without autograd (they too normalise with their batch's statistics).
 
     .venv/bin/python benchmarks/bench_update.py [--threads 2] [--rounds 5]
 """

@@ -47,8 +47,53 @@ def _evaluate(*extra):
     return json.loads(res.stdout)
 
 
+def _survey(*extra):
+    res = runner.invoke(app, ["survey", "--vessel", "data/train-r12-f10.yaml", "--seeds", "2",
+                              "--max-steps", "120", "--json", *extra])
+    assert res.exit_code == 0, res.output
+    return json.loads(res.stdout)
+
+
+def _pairs(*extra):
+    res = runner.invoke(app, ["shortest-path", "--vessel", "data/train-r12-f10.yaml",
+                              "--pairs", "5", "--seed", "3", "--json", *extra])
+    assert res.exit_code == 0, res.output
+    result = json.loads(res.stdout)
+    del result["summary"]["build_seconds"]  # wall time: the one field that may differ
+    return result
+
+
 def test_process_backend_gives_the_serial_json():
     assert _evaluate("--backend", "process", "--workers", "2") == _evaluate()
+
+
+def test_survey_and_pairs_sweeps_on_processes_give_the_serial_json():
+    serial = _survey()
+    assert serial["seeds"] == [0, 1] and len(serial["runs"]) == 2
+    assert serial["coverage"] == pytest.approx(
+        sum(r["coverage"] for r in serial["runs"]) / 2, rel=1e-12)
+    assert _survey("--backend", "process", "--workers", "2") == serial
+    pairs = _pairs()
+    assert [p["pair"] for p in pairs["pairs"]] == list(range(5))
+    assert _pairs("--executor", "process", "--workers", "2") == pairs
+    # --backend takes the executor's names too, as on evaluate and survey.
+    assert _pairs("--backend", "process", "--workers", "2") == pairs
+
+
+@pytest.mark.parametrize("args, message", [
+    (["survey", "--vessel", "data/train-r12-f10.yaml", "--backend", "process"], "add --seeds"),
+    (["survey", "--vessel", "data/train-r12-f10.yaml", "--seeds", "0"], "--seeds: must be >= 1"),
+    (["survey", "--vessel", "data/train-r12-f10.yaml", "--seeds", "2", "--backend", "dask"],
+     "--backend: expected one of serial, process, ray"),
+    (["shortest-path", "--vessel", "data/train-r12-f10.yaml", "--backend", "process"],
+     "a single query takes --backend scipy or networkx"),
+    (["shortest-path", "--vessel", "data/train-r12-f10.yaml", "--pairs", "3",
+      "--executor", "mpi"], "--executor: expected one of serial, process, ray"),
+])
+def test_sweep_options_reject_bad_combinations(args, message):
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2
+    assert message in res.stderr
 
 
 ray = pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'microbot[ray]'")
@@ -65,6 +110,8 @@ def test_ray_backend_gives_the_serial_json_and_names_failures():
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
         assert _evaluate("--backend", "ray", "--workers", "2") == serial
+        assert _survey("--backend", "ray") == _survey()
+        assert _pairs("--executor", "ray") == _pairs()
         assert run_jobs(_square, range(5), "ray") == [x * x for x in range(5)]
         with pytest.raises(JobError, match="job item-3 failed: ValueError"):
             run_jobs(_fails_on_three, range(5), "ray", name=lambda x: f"item-{x}")

@@ -25,7 +25,20 @@ def shortest_path(
                                   "the vessel's bounding box (free space: the box around start "
                                   "and target plus 10 a); memory grows as 1/h³."),
     backend: str = typer.Option("scipy", "--backend", help="Dijkstra backend: scipy (csgraph, "
-                                "default) or networkx (the slow reference, ~372 B per edge)."),
+                                "default) or networkx (the slow reference, ~372 B per edge). "
+                                "With --pairs, serial, process or ray pick the executor "
+                                "instead (as on evaluate and survey; Dijkstra stays scipy)."),
+    executor: Optional[str] = typer.Option(None, "--executor", help="--pairs: serial (this "
+                                           "process, default), process (local worker "
+                                           "processes) or ray (a Ray cluster; pip install "
+                                           "'microbot[ray]'). Each worker rebuilds the lattice "
+                                           "and plans a share of the pairs; the table is "
+                                           "identical."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes for "
+                                          "process/ray (default: the CPU count)."),
+    ray_address: Optional[str] = typer.Option(None, "--ray-address", envvar="RAY_ADDRESS",
+                                              help="Join this Ray cluster instead of "
+                                              "starting a local one."),
     benchmark: bool = typer.Option(False, "--benchmark", help="Run every backend on the same "
                                    "lattice, each in a fresh subprocess, and report build and "
                                    "query seconds and peak memory (MiB: the subprocess's peak "
@@ -51,13 +64,27 @@ def shortest_path(
     when the straight line is clear). build_seconds is the lattice, query_seconds one Dijkstra
     with path extraction.
     """
+    from planner.evaluation.executors import BACKENDS as EXECUTORS
     from planner.global_planner.planner import GlobalPlanner
     from planner.global_planner.shortest_path import BACKENDS
 
     if not np.isfinite(spacing) or spacing <= 0:
         fail(f"--spacing: must be a number > 0 a (got {spacing:g})")
+    if backend in EXECUTORS:
+        if pairs is None:
+            fail(f"--backend {backend}: an executor spreads --pairs N over workers; a single "
+                 f"query takes --backend {' or '.join(BACKENDS)}")
+        if executor is not None and executor != backend:
+            fail(f"--backend {backend} and --executor {executor}: give the executor once")
+        executor, backend = backend, "scipy"
     if backend not in BACKENDS:
-        fail(f"--backend: expected one of {', '.join(BACKENDS)} (got {backend!r})")
+        fail(f"--backend: expected one of {', '.join(BACKENDS + EXECUTORS)} (got {backend!r})")
+    if executor is not None and executor not in EXECUTORS:
+        fail(f"--executor: expected one of {', '.join(EXECUTORS)} (got {executor!r})")
+    if pairs is None and (executor is not None or workers is not None):
+        fail("--executor/--workers: spread --pairs N over workers; add --pairs")
+    if workers is not None and workers < 1:
+        fail(f"--workers: must be >= 1 (got {workers})")
     if pairs is not None and benchmark:
         fail("--pairs and --benchmark: choose one")
     if pairs is not None and pairs < 1:
@@ -69,6 +96,18 @@ def shortest_path(
     check_writable_dir(out_dir)
     spec = scene_with_overrides(vessel, parse_vector(start, "--start"),
                                 parse_vector(target, "--target"))
+    if pairs is not None and executor not in (None, "serial"):
+        from planner.evaluation.sweeps import pairs_sweep
+        from planner.global_planner.pairs import write_pairs
+
+        with progress() as bar:
+            task = bar.add_task(f"pairs ({executor})", total=pairs)
+            result = pairs_sweep(spec, pairs, seed, spacing, backend, executor, workers,
+                                 ray_address, progress=lambda n: bar.update(task, completed=n))
+        result["outputs"] = _write(out_dir, lambda d: write_pairs(result, d))
+        emit(result, as_json, _render_pairs)
+        return
+
     world = build_world(spec)
     endpoints = np.array([spec.start, spec.target], dtype=float)
 

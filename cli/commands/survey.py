@@ -39,6 +39,18 @@ def survey(
                                            "waypoints.csv, tour.csv, summary.json, survey.png "
                                            "and scene.glb."),
     movie: bool = typer.Option(False, "--movie", help="Also write movie.gif (needs --out)."),
+    seeds: Optional[int] = typer.Option(None, "--seeds", help="Survey once per seed, seeds "
+                                        "--seed … --seed + N − 1, and report the means (the "
+                                        "survey keys), the worst coverage and time ratio, and "
+                                        "every run; with --out: runs.csv and summary.json."),
+    backend: str = typer.Option("serial", "--backend", help="--seeds: serial, process (local "
+                                "worker processes) or ray (a Ray cluster; pip install "
+                                "'microbot[ray]'). The results are identical."),
+    workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes for "
+                                          "process/ray (default: the CPU count)."),
+    ray_address: Optional[str] = typer.Option(None, "--ray-address", envvar="RAY_ADDRESS",
+                                              help="Join this Ray cluster instead of "
+                                              "starting a local one."),
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Survey a vessel: visit waypoints chosen so that every part of its free volume comes
@@ -66,6 +78,18 @@ def survey(
         check_positive(value, name)
     if movie and out_dir is None:
         fail("--movie: needs --out DIR to write the movie into")
+    from planner.evaluation.executors import BACKENDS
+
+    if backend not in BACKENDS:
+        fail(f"--backend: expected one of {', '.join(BACKENDS)} (got {backend!r})")
+    if seeds is not None and seeds < 1:
+        fail(f"--seeds: must be >= 1 (got {seeds})")
+    if workers is not None and workers < 1:
+        fail(f"--workers: must be >= 1 (got {workers})")
+    if seeds is None and (backend != "serial" or workers is not None):
+        fail("--backend/--workers: spread a sweep over seeds; add --seeds N")
+    if seeds is not None and movie:
+        fail("--movie: films one survey; drop --seeds (or run the seed you want alone)")
     check_writable_dir(out_dir)
     config = SurveyConfig(pattern=pattern, max_steps=max_steps,
                           waypoint_spacing=waypoint_spacing, visit_radius=visit_radius,
@@ -83,6 +107,9 @@ def survey(
         from planner.local.policy_io import load_policy
 
         policy = load_policy(model)  # before any slow work: a missing model fails fast
+    if seeds is not None:
+        return _sweep(spec, vessel, list(range(seed, seed + seeds)), controller, model, config,
+                      out_dir, backend, workers, ray_address, as_json)
     world = build_world(spec)
     with progress() as bar:
         task = bar.add_task("planning the survey", total=max_steps)
@@ -97,6 +124,51 @@ def survey(
         outputs = write_survey_outputs(out_dir, world, result, summary, spec.robot.v_sp,
                                        spec.robot.control_dt, movie=movie)
     emit({**summary, "outputs": outputs}, as_json, _render)
+
+
+def _sweep(spec, vessel, seed_list, controller, model, config, out_dir, backend, workers,
+           ray_address, as_json) -> None:
+    """``--seeds N``: one survey per seed on any executor, means and every run."""
+    from planner.evaluation.sweeps import survey_sweep
+
+    with progress() as bar:
+        task = bar.add_task(f"surveying ({len(seed_list)} seeds)", total=len(seed_list))
+        result = survey_sweep(spec, seed_list, controller, str(model) if model else None,
+                              config, backend, workers, ray_address,
+                              on_result=lambda _: bar.advance(task))
+    result["scene"] = str(vessel)
+    outputs = {}
+    if out_dir is not None:
+        from planner.io.survey_outputs import write_survey_sweep
+
+        outputs = write_survey_sweep(out_dir, result)
+    emit({**result, "outputs": outputs}, as_json, _render_sweep)
+
+
+def _render_sweep(r: dict) -> None:
+    from rich.table import Table
+
+    t = Table(title=f"survey ({r['pattern']}, {r['controller']}), {len(r['runs'])} seeds; "
+                    f"lower bound LB {_num(r['lower_bound_time'])} τ")
+    for col in ("seed", "coverage", "visited", "steps", "time τ", "time/LB", "collisions",
+                "re-plans"):
+        t.add_column(col, justify="right")
+    for run in r["runs"]:
+        t.add_row(str(run["seed"]), f"{100 * run['coverage']:.2f} %",
+                  f"{run['visited']} / {run['waypoints']}", str(run["steps"]),
+                  f"{run['time']:.3g}", _num(run["time_ratio"], ".3f"), str(run["collisions"]),
+                  str(run["replans"]))
+    t.add_row("mean", f"{100 * r['coverage']:.2f} %", f"{r['visited']:.1f}", f"{r['steps']:.0f}",
+              f"{r['time']:.3g}", _num(r["time_ratio"], ".3f"), "", "", style="bold")
+    out.print(t)
+    out.print(f"worst coverage {100 * r['min_coverage']:.2f} %, worst time ratio "
+              f"{_num(r['max_time_ratio'], '.3f')}")
+    for name, path in r["outputs"].items():
+        out.print(f"wrote {path}")
+
+
+def _num(x, spec: str = ".3g") -> str:
+    return "—" if x is None else format(x, spec)
 
 
 def _render(r: dict) -> None:

@@ -44,9 +44,68 @@ def random_feasible_points(world, lo: np.ndarray, hi: np.ndarray, count: int,
     raise PlanningError("could not draw feasible points: the scene has (almost) no free space")
 
 
+def sample_pairs(planner, count: int, seed: int = 0) -> np.ndarray:
+    """The ``count`` random feasible pairs of a seed, shape (count, 2, 3), a.
+
+    A pure function of the lattice box, the world and the seed, so a worker that rebuilds
+    the scene draws the very same pairs.
+    """
+    if count < 1:
+        raise PlanningError(f"pairs: need at least 1 pair (got {count})")
+    lat = planner.lattice
+    lo = lat.lo
+    hi = lat.lo + lat.spacing * (np.asarray(lat.shape) - 1)
+    rng = np.random.default_rng(seed)
+    return random_feasible_points(planner.world, lo, hi, 2 * count, rng).reshape(count, 2, 3)
+
+
+def pair_row(planner, index: int, start: np.ndarray, target: np.ndarray) -> dict:
+    """One row of the pairs table (COLUMNS): plan ``start`` → ``target`` on the lattice."""
+    s, t = np.asarray(start, dtype=float), np.asarray(target, dtype=float)
+    straight = float(np.linalg.norm(t - s))
+    row = {"pair": int(index), "start_x": s[0], "start_y": s[1], "start_z": s[2],
+           "target_x": t[0], "target_y": t[1], "target_z": t[2], "straight_line": straight}
+    try:
+        plan = planner.plan(s, t, guide=False)
+    except PlanningError:
+        row.update(lattice_length=math.nan, length=math.nan, lattice_ratio=math.nan,
+                   ratio=math.nan, reachable=False)
+    else:
+        ratio = (lambda v: v / straight if straight > 0 else math.nan)
+        row.update(lattice_length=plan.lattice_length, length=plan.length,
+                   lattice_ratio=ratio(plan.lattice_length), ratio=ratio(plan.length),
+                   reachable=True)
+    return {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in row.items()}
+
+
+def summarise_pairs(rows: list[dict], seed: int, lattice) -> dict:
+    """Means and maxima of the length ratios over the reachable pairs."""
+    ok = [r for r in rows if r["reachable"]]
+
+    def stat(key, fn):
+        vals = [r[key] for r in ok if math.isfinite(r[key])]
+        return float(fn(vals)) if vals else math.nan
+
+    return {
+        "pairs": len(rows),
+        "reachable": len(ok),
+        "mean_lattice_ratio": stat("lattice_ratio", np.mean),
+        "max_lattice_ratio": stat("lattice_ratio", np.max),
+        "mean_ratio": stat("ratio", np.mean),
+        "max_ratio": stat("ratio", np.max),
+        "mean_lattice_over_length": float(np.mean([r["lattice_length"] / r["length"]
+                                                   for r in ok if r["length"] > 0]))
+        if ok else math.nan,
+        "seed": seed,
+        "nodes": lattice.nodes,
+        "edges": lattice.edges,
+        "spacing": lattice.spacing,
+    }
+
+
 def random_pairs(planner, count: int, seed: int = 0,
                  progress: Optional[Callable[[int], None]] = None) -> dict:
-    """Plan ``count`` random feasible pairs on one lattice.
+    """Plan ``count`` random feasible pairs on one lattice, in this process.
 
     Parameters
     ----------
@@ -62,58 +121,16 @@ def random_pairs(planner, count: int, seed: int = 0,
     -------
     dict
         ``{"pairs": [row dicts with COLUMNS], "summary": {...}}``; ratios are length over
-        straight line.
+        straight line. (:func:`planner.evaluation.sweeps.pairs_sweep` gives the same on
+        worker processes or a Ray cluster.)
     """
-    if count < 1:
-        raise PlanningError(f"pairs: need at least 1 pair (got {count})")
-    lat = planner.lattice
-    lo = lat.lo
-    hi = lat.lo + lat.spacing * (np.asarray(lat.shape) - 1)
-    rng = np.random.default_rng(seed)
-    pts = random_feasible_points(planner.world, lo, hi, 2 * count, rng)
+    points = sample_pairs(planner, count, seed)
     rows = []
-    for i in range(count):
-        s, t = pts[2 * i], pts[2 * i + 1]
-        straight = float(np.linalg.norm(t - s))
-        row = {"pair": i, "start_x": s[0], "start_y": s[1], "start_z": s[2],
-               "target_x": t[0], "target_y": t[1], "target_z": t[2],
-               "straight_line": straight}
-        try:
-            plan = planner.plan(s, t, guide=False)
-        except PlanningError:
-            row.update(lattice_length=math.nan, length=math.nan, lattice_ratio=math.nan,
-                       ratio=math.nan, reachable=False)
-        else:
-            ratio = (lambda v: v / straight if straight > 0 else math.nan)
-            row.update(lattice_length=plan.lattice_length, length=plan.length,
-                       lattice_ratio=ratio(plan.lattice_length), ratio=ratio(plan.length),
-                       reachable=True)
-        rows.append({k: (float(v) if isinstance(v, (float, np.floating)) else v)
-                     for k, v in row.items()})
+    for i, (s, t) in enumerate(points):
+        rows.append(pair_row(planner, i, s, t))
         if progress is not None:
             progress(i + 1)
-    ok = [r for r in rows if r["reachable"]]
-
-    def stat(key, fn):
-        vals = [r[key] for r in ok if math.isfinite(r[key])]
-        return float(fn(vals)) if vals else math.nan
-
-    summary = {
-        "pairs": count,
-        "reachable": len(ok),
-        "mean_lattice_ratio": stat("lattice_ratio", np.mean),
-        "max_lattice_ratio": stat("lattice_ratio", np.max),
-        "mean_ratio": stat("ratio", np.mean),
-        "max_ratio": stat("ratio", np.max),
-        "mean_lattice_over_length": float(np.mean([r["lattice_length"] / r["length"]
-                                                   for r in ok if r["length"] > 0]))
-        if ok else math.nan,
-        "seed": seed,
-        "nodes": lat.nodes,
-        "edges": lat.edges,
-        "spacing": lat.spacing,
-    }
-    return {"pairs": rows, "summary": summary}
+    return {"pairs": rows, "summary": summarise_pairs(rows, seed, planner.lattice)}
 
 
 def json_safe(value):

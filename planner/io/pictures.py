@@ -56,13 +56,28 @@ def _draw_world(ax, world, route: np.ndarray, cell_radius: float = 14.0,
         ax.add_collection3d(coll)
 
 
-def _equal_box(ax, points: np.ndarray, pad: float = 5.0) -> None:
+def _equal_box(ax, points: np.ndarray, pad: float = 5.0, zoom: float = 1.0) -> None:
     """Equal scales on the three axes, around the given (display-order) points."""
     lo, hi = points.min(axis=0) - pad, points.max(axis=0) + pad
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)))
+    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)), zoom=zoom)
+
+
+def _panel_3d(points: np.ndarray) -> tuple[float, float, float, float]:
+    """Figure rectangle of the 3D panel, wider than the figure for a long vessel.
+
+    matplotlib fits the whole rotatable box inside a square in its axes, so a vessel ten
+    times longer than wide would fill a thin strip in the middle; the axes may overhang the
+    figure (in both directions: the square follows the shorter side) since nothing is drawn
+    outside the box.
+    """
+    extent = np.sort(np.ptp(points, axis=0))[::-1]
+    elongation = extent[0] / max(extent[1], 1e-6)
+    grow = float(np.clip(elongation / 2.5, 1.0, 3.0))
+    width, height = 1.08 * grow, 0.62 * grow
+    return (0.46 - width / 2, 0.67 - height / 2, width, height)
 
 
 def _label_axes(ax) -> None:
@@ -86,7 +101,9 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
     fig = plt.figure(figsize=(13, 8.5))
     # matplotlib fits the 3D box inside its axes with wide margins: give the axes more room
     # than the panel so that a long vessel fills the width.
-    ax = fig.add_axes((-0.08, 0.36, 1.08, 0.62), projection="3d")
+    ax = fig.add_axes(_panel_3d(route if world.vessel.is_free
+                                else np.array(world.vessel.bounds())), projection="3d")
+    ax.patch.set_alpha(0)
     _draw_world(ax, world, route)
     ax.plot(*_view(result.plan.path).T, color="tab:blue", lw=1.2, ls="--", label="shortest path")
     sc = ax.scatter(*_view(traj).T, c=t, cmap="viridis", s=3, depthshade=False)
@@ -97,12 +114,15 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
     _label_axes(ax)
     ax.view_init(elev=16, azim=-86)
     ax.set_proj_type("ortho")  # no perspective: the axis ticks line up with the vessel
-    ax.legend(loc="upper left", fontsize=9, bbox_to_anchor=(0.1, 0.95))
+    handles, labels = ax.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper left", fontsize=9, bbox_to_anchor=(0.05, 0.95))
     cb = fig.colorbar(sc, cax=fig.add_axes((0.94, 0.5, 0.012, 0.35)))
     cb.set_label("time (τ)")
-    ax.set_title(title or f"{result.controller} controller: "
+    # A figure title: the 3D axes may overhang the figure, and their own title with them.
+    fig.suptitle(title or f"{result.controller} controller: "
                  f"{'reached' if result.reached else 'did not reach'} the target"
-                 + (f" (cells within 14 a of the route shown)" if len(world.cells) else ""))
+                 + (f" (cells within 14 a of the route shown)" if len(world.cells) else ""),
+                 y=0.98)
     ax2 = fig.add_axes((0.07, 0.07, 0.86, 0.27))
     ax2.plot(t, dist, color="tab:green", lw=1.5)
     if result.plan.length > 0 and v_sp > 0:
@@ -118,7 +138,7 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
     ratio = "—" if result.time_ratio is None else f"{result.time_ratio:.2f}"
     ax2.set_title(f"{result.steps} steps, time ratio {ratio}, {result.collisions} collisions, "
                   f"{result.replans} re-plans", fontsize=10)
-    save_figure(fig, path)
+    save_figure(fig, path, tight=False)
 
 
 def movie_run(world, result, path: str | Path, frames: int = 80, fps: int = 12) -> None:

@@ -13,11 +13,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 from planner.io.atomic import atomic_path  # noqa: E402
 
 
-def save_figure(fig, path: str | Path, dpi: int = 130) -> None:
-    """Save a figure atomically (PNG unless the suffix says otherwise) and close it."""
+def save_figure(fig, path: str | Path, dpi: int = 130, tight: bool = True) -> None:
+    """Save a figure atomically (PNG unless the suffix says otherwise) and close it.
+
+    ``tight=False`` keeps the figure's own size, for layouts placed by hand.
+    """
     path = Path(path)
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, bbox_inches="tight", format=path.suffix.lstrip(".") or "png")
+        fig.savefig(tmp, dpi=dpi, bbox_inches="tight" if tight else None,
+                    format=path.suffix.lstrip(".") or "png")
     plt.close(fig)
 
 

@@ -229,3 +229,22 @@ def write_survey_outputs(out_dir: Path, world, result, summary: dict, v_sp: floa
             json_safe({**summary, "outputs": outputs}), indent=2, allow_nan=False,
             default=float))
     return outputs
+
+
+def write_survey_sweep(out_dir: Path, result: dict) -> dict[str, str]:
+    """``survey --seeds``: ``runs.csv`` (one row per seed) and ``summary.json``, atomically."""
+    import csv
+
+    from planner.evaluation.sweeps import SURVEY_COLUMNS
+
+    out_dir = Path(out_dir)
+    outputs = {"runs": str(out_dir / "runs.csv"), "summary": str(out_dir / "summary.json")}
+    with staged_directory(out_dir) as stage:
+        with open(stage / "runs.csv", "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=SURVEY_COLUMNS, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(result["runs"])
+        (stage / "summary.json").write_text(json.dumps(
+            json_safe({**result, "outputs": outputs}), indent=2, allow_nan=False,
+            default=float))
+    return outputs
