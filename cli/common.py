@@ -23,6 +23,37 @@ def fail(message: str) -> None:
     raise MicrobotError(message)
 
 
+# Options that several commands share, declared once so that their help reads the same.
+WORKERS_OPTION = typer.Option(None, "--workers", help="Worker processes for process/ray "
+                              "(default: the CPU count).")
+RAY_ADDRESS_OPTION = typer.Option(None, "--ray-address", envvar="RAY_ADDRESS",
+                                  help="Join this Ray cluster instead of starting a local one.")
+EXECUTOR_HELP = ("serial, process (local worker processes) or ray (a Ray cluster; pip "
+                 "install 'microbot[ray]'). The results are identical.")
+PROXY_OPTION = typer.Option("sight", "--proxy", help="Proxy-target rule: sight (the first "
+                            "guide point ℓ ahead, or the farthest one before it in a straight "
+                            "line of sight when a cell or the wall is in the way) or lookahead "
+                            "(SPEC §6 / the SI: always the point ℓ ahead).")
+
+
+def check_executor(backend: Optional[str], workers: Optional[int],
+                   option: str = "--backend") -> None:
+    """The executor's name and worker count, as sweep commands take them."""
+    from planner.evaluation.executors import BACKENDS
+
+    if backend is not None and backend not in BACKENDS:
+        fail(f"{option}: expected one of {', '.join(BACKENDS)} (got {backend!r})")
+    if workers is not None and workers < 1:
+        fail(f"--workers: must be >= 1 (got {workers})")
+
+
+def check_proxy(proxy: str) -> None:
+    from planner.hierarchy import PROXY_RULES
+
+    if proxy not in PROXY_RULES:
+        fail(f"--proxy: expected {' or '.join(PROXY_RULES)} (got {proxy!r})")
+
+
 def parse_vector(text: Optional[str], option: str, size: int = 3) -> Optional[tuple[float, ...]]:
     """``"x,y,z"`` → a tuple of ``size`` finite floats, or a clear error naming the option."""
     if text is None:

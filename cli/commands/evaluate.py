@@ -7,7 +7,9 @@ from typing import List, Optional
 
 import typer
 
-from cli.common import JSON_HELP, check_writable_dir, command, emit, fail, out, progress
+from cli.common import (EXECUTOR_HELP, JSON_HELP, PROXY_OPTION, RAY_ADDRESS_OPTION,
+                        WORKERS_OPTION, check_executor, check_proxy, check_writable_dir,
+                        command, emit, fail, out, progress)
 
 
 @command
@@ -37,14 +39,10 @@ def evaluate(
     seed: int = typer.Option(0, "--seed", help="--study: seeds the pairs, flows and runs."),
     max_steps: Optional[int] = typer.Option(None, "--max-steps", help="--study: step budget "
                                             "per run (default fig6 500, s4 200, s5 500)."),
-    backend: str = typer.Option("serial", "--backend", help="serial, process (local worker "
-                                "processes) or ray (a Ray cluster; pip install "
-                                "'microbot[ray]'). The results are identical."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes for "
-                                          "process/ray (default: the CPU count)."),
-    ray_address: Optional[str] = typer.Option(None, "--ray-address", envvar="RAY_ADDRESS",
-                                              help="Join this Ray cluster instead of "
-                                              "starting a local one."),
+    proxy: str = PROXY_OPTION,
+    backend: str = typer.Option("serial", "--backend", help=EXECUTOR_HELP),
+    workers: Optional[int] = WORKERS_OPTION,
+    ray_address: Optional[str] = RAY_ADDRESS_OPTION,
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Run the evaluation protocol: success rate (within 2 a of the target in the step
@@ -58,6 +56,8 @@ def evaluate(
     from planner.evaluation.suites import SUITES
 
     if study is not None or vessel is not None:
+        if proxy != "sight":
+            fail("--proxy: the studies fly the default proxy rule (sight); drop --proxy")
         return _study(study, suite, seeds, controller, model, spacing, out_dir, pairs, vessel,
                       seed, max_steps, as_json)
     names = list(suite) if suite else list(SUITES)
@@ -66,12 +66,12 @@ def evaluate(
             fail(f"--suite: unknown suite {name!r}; choose from {', '.join(SUITES)}")
     if seeds is not None and seeds < 1:
         fail(f"--seeds: must be >= 1 (got {seeds})")
-    if workers is not None and workers < 1:
-        fail(f"--workers: must be >= 1 (got {workers})")
+    check_executor(backend, workers)
     if controller not in ("policy", "greedy", "both"):
         fail(f"--controller: expected policy, greedy or both (got {controller!r})")
     if spacing <= 0:
         fail(f"--spacing: must be > 0 (got {spacing})")
+    check_proxy(proxy)
     check_writable_dir(out_dir)
     controllers = ("policy", "greedy") if controller == "both" else (controller,)
     if "policy" in controllers:
@@ -83,7 +83,7 @@ def evaluate(
         task = bar.add_task("evaluating", total=len(cases))
         rows = evaluate_cases(cases, controllers, str(model) if model else None, spacing,
                               on_result=lambda _: bar.advance(task), backend=backend,
-                              workers=workers, ray_address=ray_address)
+                              workers=workers, ray_address=ray_address, proxy=proxy)
     result = {"suites": summarise(rows)}
     if out_dir is not None:
         import json

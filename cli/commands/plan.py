@@ -7,8 +7,8 @@ from typing import Optional
 
 import typer
 
-from cli.common import (JSON_HELP, VESSEL_HELP, check_positive, check_writable_dir, command,
-                        emit, fail, out, parse_vector, progress)
+from cli.common import (JSON_HELP, PROXY_OPTION, VESSEL_HELP, check_positive, check_proxy,
+                        check_writable_dir, command, emit, fail, out, parse_vector, progress)
 from cli.scenes import build_world, scene_with_overrides
 
 
@@ -32,6 +32,7 @@ def plan(
     movie: bool = typer.Option(False, "--movie", help="Also write movie.gif (needs --out)."),
     spacing: float = typer.Option(1.0, "--spacing", help="Lattice spacing h, a."),
     lookahead: float = typer.Option(12.0, "--lookahead", help="Proxy-target look-ahead ℓ, a."),
+    proxy: str = PROXY_OPTION,
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Plan a route with the global lattice, then fly it with the local controller.
@@ -52,6 +53,7 @@ def plan(
         fail(f"--seed: must be >= 0 (got {seed})")
     check_positive(spacing, "--spacing")
     check_positive(lookahead, "--lookahead")
+    check_proxy(proxy)
     if movie and out_dir is None:
         fail("--movie: needs --out DIR to write the movie into")
     check_writable_dir(out_dir)
@@ -66,7 +68,7 @@ def plan(
     reason = world.why_infeasible(spec.target)
     if reason:
         fail(f"target {tuple(spec.target)} is {reason}")
-    loop = LoopConfig(max_steps=max_steps, lookahead=lookahead, spacing=spacing)
+    loop = LoopConfig(max_steps=max_steps, lookahead=lookahead, spacing=spacing, proxy=proxy)
     with progress() as bar:
         task = bar.add_task("flying", total=max_steps)
         result = run_hierarchical(world, spec, controller, policy, seed=seed, loop=loop,

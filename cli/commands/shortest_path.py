@@ -8,8 +8,9 @@ from typing import Optional
 import numpy as np
 import typer
 
-from cli.common import (JSON_HELP, VESSEL_HELP, check_writable_dir, command, emit, fail, out,
-                        parse_vector, progress)
+from cli.common import (EXECUTOR_HELP, JSON_HELP, RAY_ADDRESS_OPTION, VESSEL_HELP,
+                        WORKERS_OPTION, check_executor, check_writable_dir, command, emit, fail,
+                        out, parse_vector, progress)
 from cli.scenes import build_world, scene_with_overrides
 
 
@@ -28,17 +29,11 @@ def shortest_path(
                                 "default) or networkx (the slow reference, ~372 B per edge). "
                                 "With --pairs, serial, process or ray pick the executor "
                                 "instead (as on evaluate and survey; Dijkstra stays scipy)."),
-    executor: Optional[str] = typer.Option(None, "--executor", help="--pairs: serial (this "
-                                           "process, default), process (local worker "
-                                           "processes) or ray (a Ray cluster; pip install "
-                                           "'microbot[ray]'). Each worker rebuilds the lattice "
-                                           "and plans a share of the pairs; the table is "
-                                           "identical."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes for "
-                                          "process/ray (default: the CPU count)."),
-    ray_address: Optional[str] = typer.Option(None, "--ray-address", envvar="RAY_ADDRESS",
-                                              help="Join this Ray cluster instead of "
-                                              "starting a local one."),
+    executor: Optional[str] = typer.Option(None, "--executor", help="--pairs: " + EXECUTOR_HELP
+                                           + " Default serial; each worker rebuilds the "
+                                           "lattice and plans a share of the pairs."),
+    workers: Optional[int] = WORKERS_OPTION,
+    ray_address: Optional[str] = RAY_ADDRESS_OPTION,
     benchmark: bool = typer.Option(False, "--benchmark", help="Run every backend on the same "
                                    "lattice, each in a fresh subprocess, and report build and "
                                    "query seconds and peak memory (MiB: the subprocess's peak "
@@ -79,12 +74,9 @@ def shortest_path(
         executor, backend = backend, "scipy"
     if backend not in BACKENDS:
         fail(f"--backend: expected one of {', '.join(BACKENDS + EXECUTORS)} (got {backend!r})")
-    if executor is not None and executor not in EXECUTORS:
-        fail(f"--executor: expected one of {', '.join(EXECUTORS)} (got {executor!r})")
+    check_executor(executor, workers, "--executor")
     if pairs is None and (executor is not None or workers is not None):
         fail("--executor/--workers: spread --pairs N over workers; add --pairs")
-    if workers is not None and workers < 1:
-        fail(f"--workers: must be >= 1 (got {workers})")
     if pairs is not None and benchmark:
         fail("--pairs and --benchmark: choose one")
     if pairs is not None and pairs < 1:

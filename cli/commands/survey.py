@@ -7,8 +7,9 @@ from typing import Optional
 
 import typer
 
-from cli.common import (JSON_HELP, VESSEL_HELP, check_positive, check_writable_dir, command,
-                        emit, fail, out, parse_vector, progress)
+from cli.common import (EXECUTOR_HELP, JSON_HELP, RAY_ADDRESS_OPTION, VESSEL_HELP,
+                        WORKERS_OPTION, check_executor, check_positive, check_writable_dir,
+                        command, emit, fail, out, parse_vector, progress)
 from cli.scenes import build_world, scene_with_overrides
 
 
@@ -22,8 +23,8 @@ def survey(
     pattern: str = typer.Option("tour", "--pattern", help="tour (lattice waypoints a sensor "
                                 "width apart, ordered into a short tour) or helix (concentric "
                                 "helices about the axis, like the SI's Movie S4)."),
-    controller: str = typer.Option("greedy", "--controller", help="greedy (turn toward the "
-                                   "waypoint, blind) or policy (the pretrained DDPG actor)."),
+    controller: str = typer.Option("policy", "--controller", help="policy (the pretrained "
+                                   "DDPG actor) or greedy (turn toward the waypoint, blind)."),
     model: Optional[Path] = typer.Option(None, "--model", help="Policy file (default: the "
                                          "shipped models/policy.safetensors)."),
     start: Optional[str] = typer.Option(None, "--start", help="X,Y,Z in a (default: the "
@@ -43,14 +44,9 @@ def survey(
                                         "--seed … --seed + N − 1, and report the means (the "
                                         "survey keys), the worst coverage and time ratio, and "
                                         "every run; with --out: runs.csv and summary.json."),
-    backend: str = typer.Option("serial", "--backend", help="--seeds: serial, process (local "
-                                "worker processes) or ray (a Ray cluster; pip install "
-                                "'microbot[ray]'). The results are identical."),
-    workers: Optional[int] = typer.Option(None, "--workers", help="Worker processes for "
-                                          "process/ray (default: the CPU count)."),
-    ray_address: Optional[str] = typer.Option(None, "--ray-address", envvar="RAY_ADDRESS",
-                                              help="Join this Ray cluster instead of "
-                                              "starting a local one."),
+    backend: str = typer.Option("serial", "--backend", help="--seeds: " + EXECUTOR_HELP),
+    workers: Optional[int] = WORKERS_OPTION,
+    ray_address: Optional[str] = RAY_ADDRESS_OPTION,
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Survey a vessel: visit waypoints chosen so that every part of its free volume comes
@@ -67,7 +63,7 @@ def survey(
     if pattern not in PATTERNS:
         fail(f"--pattern: expected {' or '.join(PATTERNS)} (got {pattern!r})")
     if controller not in ("policy", "greedy"):
-        fail(f"--controller: expected greedy or policy (got {controller!r})")
+        fail(f"--controller: expected policy or greedy (got {controller!r})")
     if max_steps < 0:
         fail(f"--max-steps: must be >= 0 (got {max_steps})")
     if seed < 0:
@@ -78,14 +74,9 @@ def survey(
         check_positive(value, name)
     if movie and out_dir is None:
         fail("--movie: needs --out DIR to write the movie into")
-    from planner.evaluation.executors import BACKENDS
-
-    if backend not in BACKENDS:
-        fail(f"--backend: expected one of {', '.join(BACKENDS)} (got {backend!r})")
+    check_executor(backend, workers)
     if seeds is not None and seeds < 1:
         fail(f"--seeds: must be >= 1 (got {seeds})")
-    if workers is not None and workers < 1:
-        fail(f"--workers: must be >= 1 (got {workers})")
     if seeds is None and (backend != "serial" or workers is not None):
         fail("--backend/--workers: spread a sweep over seeds; add --seeds N")
     if seeds is not None and movie:

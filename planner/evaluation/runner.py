@@ -26,8 +26,11 @@ def _policy(path: Optional[str]):
 
 
 def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = None,
-             spacing: float = 1.0) -> list[dict]:
-    """Rows (one per controller) of one case. A pure function of its arguments."""
+             spacing: float = 1.0, proxy: str = "sight") -> list[dict]:
+    """Rows (one per controller) of one case. A pure function of its arguments.
+
+    ``proxy`` is :attr:`planner.hierarchy.LoopConfig.proxy`.
+    """
     import torch
 
     torch.set_num_threads(1)
@@ -38,8 +41,8 @@ def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = No
     for name in controllers:
         policy = _policy(model) if name == "policy" else None
         result = run_hierarchical(world, case.scene, name, policy, seed=case.seed,
-                                  loop=LoopConfig(max_steps=case.max_steps), plan=plan,
-                                  record=False)
+                                  loop=LoopConfig(max_steps=case.max_steps, proxy=proxy),
+                                  plan=plan, record=False)
         rows.append({"suite": case.suite, "config": case.config, "group": group_of(case),
                      "seed": case.seed, **result.summary()})
     return rows
@@ -49,11 +52,12 @@ def evaluate_cases(cases: Iterable[Case], controllers: tuple[str, ...],
                    model: Optional[str] = None, spacing: float = 1.0,
                    on_result: Optional[Callable[[list[dict]], None]] = None,
                    backend: str = "serial", workers: Optional[int] = None,
-                   ray_address: Optional[str] = None) -> list[dict]:
+                   ray_address: Optional[str] = None, proxy: str = "sight") -> list[dict]:
     """All rows of all cases, in case order, whichever backend runs them."""
     from planner.evaluation.executors import run_jobs
 
-    job = functools.partial(run_case, controllers=controllers, model=model, spacing=spacing)
+    job = functools.partial(run_case, controllers=controllers, model=model, spacing=spacing,
+                            proxy=proxy)
     results = run_jobs(job, list(cases), backend, workers, ray_address,
                        name=lambda c: f"{c.name} seed {c.seed}", on_result=on_result)
     return [row for case_rows in results for row in case_rows]

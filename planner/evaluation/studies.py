@@ -234,7 +234,7 @@ def _hold_run(world, planner, scene: SceneSpec, target, controller: str, policy,
     loop = LoopConfig(max_steps=max_steps)
     plan = planner.plan(scene.start, target, guide=True, lookahead=loop.lookahead)
     flight = Flight(world, scene, scene.start, controller, policy, seed=seed, loop=loop)
-    arrived = flight.follow(plan.waypoints(loop.lookahead), target, plan.replan,
+    arrived = flight.follow(loop.proxies(world, plan), target, plan.replan,
                             loop.success_radius, max_steps, hold=True)
     return flight, arrived
 

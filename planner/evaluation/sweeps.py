@@ -140,7 +140,7 @@ SURVEY_COLUMNS = ["seed", "coverage", "waypoints", "visited", "steps", "time",
                   "trajectory_length"]
 
 
-def survey_sweep(scene: SceneSpec, seeds: list[int], controller: str = "greedy",
+def survey_sweep(scene: SceneSpec, seeds: list[int], controller: str = "policy",
                  model: Optional[str] = None, config=None, executor: str = "serial",
                  workers: Optional[int] = None, ray_address: Optional[str] = None,
                  on_result: Optional[Callable[[dict], None]] = None) -> dict:
