@@ -63,7 +63,7 @@ class LoopConfig:
     when a cell or the wall stands between the robot and that point, the farthest path point
     before it that the robot reaches in a straight line. A proxy hidden behind a cell pins a
     robot against it (greedy and policy alike); on the straight and curved suites with 10 %
-    cells ``sight`` turned most failed runs into arrivals and cut collisions ~50×."""
+    cells ``sight`` turned every failed run into an arrival and cut collisions 7–16×."""
 
     def proxies(self, world: World, path_or_plan) -> ProxyWaypoints:
         """The proxy-target generator for a plan (its guide) under this configuration."""

@@ -220,3 +220,15 @@ def test_mirrored_transitions_are_true_transitions_of_the_mirrored_world(plane, 
     assert np.allclose(original.goal0, expected.goal0, atol=1e-5)
     assert np.allclose(original.goal1, expected.goal1, atol=1e-5)
     assert np.allclose(original.action, expected.action)
+
+
+def test_a_policy_trained_at_a_wider_turn_records_its_robot(tmp_path):
+    from planner.local.policy_io import load_policy
+    from planner.train.ddpg import Trainer
+
+    trainer = Trainer(TrainConfig(**TINY, total_updates=5, robot_r_vw=4.0), tmp_path / "r4")
+    assert trainer.worlds[0].sim.robot.w_max == pytest.approx(25.0)  # v_sp / r_vw, rad/τ
+    trainer.run()
+    policy = load_policy(tmp_path / "r4" / "policy.safetensors", expect=None)  # tiny networks
+    # The SI 3.5 mapping reads it: on an r_vw = 1 robot this policy turns at most 25 rad/τ.
+    assert policy.w_max == pytest.approx(25.0) and policy.v_sp == pytest.approx(100.0)

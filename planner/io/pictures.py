@@ -56,13 +56,13 @@ def _draw_world(ax, world, route: np.ndarray, cell_radius: float = 14.0,
         ax.add_collection3d(coll)
 
 
-def _equal_box(ax, points: np.ndarray, pad: float = 5.0, zoom: float = 1.0) -> None:
+def _equal_box(ax, points: np.ndarray, pad: float = 5.0) -> None:
     """Equal scales on the three axes, around the given (display-order) points."""
     lo, hi = points.min(axis=0) - pad, points.max(axis=0) + pad
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
-    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)), zoom=zoom)
+    ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)))
 
 
 def _panel_3d(points: np.ndarray) -> tuple[float, float, float, float]:
@@ -99,8 +99,6 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
     traj, t, dist = rec["position"], rec["t"], rec["distance"]
     route = np.concatenate([traj, result.plan.path])
     fig = plt.figure(figsize=(13, 8.5))
-    # matplotlib fits the 3D box inside its axes with wide margins: give the axes more room
-    # than the panel so that a long vessel fills the width.
     ax = fig.add_axes(_panel_3d(route if world.vessel.is_free
                                 else np.array(world.vessel.bounds())), projection="3d")
     ax.patch.set_alpha(0)

@@ -119,6 +119,12 @@ class TrainConfig:
     through the horizontal plane: exact symmetries of Eq. 1 and the sensor, which stop the
     critic from preferring one turn direction everywhere (a failure seen without them)."""
 
+    # --- robot ----------------------------------------------------------------------------------
+    robot_r_vw: float = 1.0
+    """Tightest turn radius of the robot trained, a (SI: 1, so w*_max = v_sp / r_vw = 100
+    rad/τ). The policy file records it, and the SI 3.5 mapping lets a policy trained at a
+    larger radius drive a robot that can turn tighter: it then turns at most w*_max."""
+
     # --- sensor and networks ---------------------------------------------------------------------
     sensor_width: int = 11
     """Voxels W per side of the sensor image."""
@@ -199,6 +205,7 @@ class TrainConfig:
             "total_updates", "n_robots", "max_steps", "success_radius", "batch_size",
             "replay_size", "actor_lr", "critic_lr", "tau", "sensor_width", "sensor_pixel",
             "conv1_filters", "conv2_filters", "goal_units", "merge_units", "curriculum_scale",
+            "robot_r_vw",
             "policy_delay",
             "curriculum_decay", "checkpoint_every", "log_every", "threads",
         ]

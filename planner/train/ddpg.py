@@ -24,6 +24,7 @@ target networks run without gradients, normalising with their own batch's statis
 from __future__ import annotations
 
 import copy
+import dataclasses
 import csv
 import math
 import signal
@@ -49,6 +50,11 @@ from planner.train.tasks import OrnsteinUhlenbeck, sample_tasks
 
 #: The robot the policy is trained for (SPEC §1 defaults): v* = 100 a/τ, w*_max = 100 rad/τ.
 TRAIN_ROBOT = RobotSpec()
+
+
+def train_robot(cfg: TrainConfig) -> RobotSpec:
+    """The training robot of a config: SPEC §1's, with the config's turn radius."""
+    return dataclasses.replace(TRAIN_ROBOT, r_vw=cfg.robot_r_vw)
 
 
 # =============================================================================================
@@ -194,7 +200,8 @@ class TrainingWorld:
 
 def _make_world(name: str, vessel: VesselSpec, rbc: RbcSpec, cfg: TrainConfig) -> tuple:
     world = World.from_specs(vessel, rbc)
-    return world, Simulator(world, TRAIN_ROBOT), Sensor(world, cfg.sensor_width, cfg.sensor_pixel)
+    return (world, Simulator(world, train_robot(cfg)),
+            Sensor(world, cfg.sensor_width, cfg.sensor_pixel))
 
 
 def build_worlds(cfg: TrainConfig) -> list[TrainingWorld]:
@@ -474,7 +481,7 @@ class Trainer:
         return {
             "format": "microbot-checkpoint",
             "config": self.cfg.as_dict(),
-            "robot": {"v_sp": TRAIN_ROBOT.v_sp, "w_max": TRAIN_ROBOT.w_max},
+            "robot": {"v_sp": train_robot(self.cfg).v_sp, "w_max": train_robot(self.cfg).w_max},
             "updates": self.updates,
             "episodes": self.episodes,
             "env_steps": self.env_steps,
@@ -499,7 +506,7 @@ class Trainer:
             torch.save(self.checkpoint_state(), tmp)
         save_policy(
             self.out / "policy.safetensors", self.agent.actor, self.cfg.sensor_pixel,
-            TRAIN_ROBOT.v_sp, TRAIN_ROBOT.w_max, self.cfg.success_radius,
+            train_robot(self.cfg).v_sp, train_robot(self.cfg).w_max, self.cfg.success_radius,
             info={"updates": self.updates, "episodes": self.episodes,
                   "wall_seconds": round(self.wall_seconds, 1)},
         )
