@@ -13,4 +13,4 @@ random_action_prob: 0.1
 eval_every: 2500
 log_every: 250
 total_updates: 15357   # the shipped run was stopped here, by hand, after 26 min
-threads: 2
+threads: 2            # r1 itself ran on 1 thread, beside a second training run
