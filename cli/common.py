@@ -30,6 +30,15 @@ RAY_ADDRESS_OPTION = typer.Option(None, "--ray-address", envvar="RAY_ADDRESS",
                                   help="Join this Ray cluster instead of starting a local one.")
 EXECUTOR_HELP = ("serial, process (local worker processes) or ray (a Ray cluster; pip "
                  "install 'microbot[ray]'). The results are identical.")
+SEED_OPTION = typer.Option(0, "--seed", help="Seeds the robot's initial heading and its "
+                           "Brownian noise (cells come from the scene's rbc.seed).")
+CONTROLLER_OPTION = typer.Option("policy", "--controller", help="policy (the pretrained DDPG "
+                                 "actor) or greedy (turn toward the waypoint, blind).")
+MODEL_OPTION = typer.Option(None, "--model", help="Policy file (default: the shipped "
+                            "models/policy.safetensors).")
+SPACING_OPTION = typer.Option(1.0, "--spacing", help="Lattice spacing h, a.")
+LOOKAHEAD_OPTION = typer.Option(12.0, "--lookahead", help="Proxy-target look-ahead ℓ, a.")
+MOVIE_OPTION = typer.Option(False, "--movie", help="Also write movie.gif (needs --out).")
 PROXY_OPTION = typer.Option("sight", "--proxy", help="Proxy-target rule: sight (the first "
                             "guide point ℓ ahead, or the farthest one before it in a straight "
                             "line of sight when a cell or the wall is in the way) or lookahead "
@@ -45,6 +54,19 @@ def check_executor(backend: Optional[str], workers: Optional[int],
         fail(f"{option}: expected one of {', '.join(BACKENDS)} (got {backend!r})")
     if workers is not None and workers < 1:
         fail(f"--workers: must be >= 1 (got {workers})")
+
+
+def check_flight(controller: str, max_steps: int, seed: int, movie: bool,
+                 out_dir: Optional[Path]) -> None:
+    """The options every command that flies a robot through the hierarchy takes."""
+    if controller not in ("policy", "greedy"):
+        fail(f"--controller: expected policy or greedy (got {controller!r})")
+    if max_steps < 0:
+        fail(f"--max-steps: must be >= 0 (got {max_steps})")
+    if seed < 0:
+        fail(f"--seed: must be >= 0 (got {seed})")
+    if movie and out_dir is None:
+        fail("--movie: needs --out DIR to write the movie into")
 
 
 def check_proxy(proxy: str) -> None:

@@ -7,9 +7,9 @@ from typing import List, Optional
 
 import typer
 
-from cli.common import (EXECUTOR_HELP, JSON_HELP, PROXY_OPTION, RAY_ADDRESS_OPTION,
-                        WORKERS_OPTION, check_executor, check_proxy, check_writable_dir,
-                        command, emit, fail, out, progress)
+from cli.common import (EXECUTOR_HELP, JSON_HELP, MODEL_OPTION, PROXY_OPTION,
+                        RAY_ADDRESS_OPTION, WORKERS_OPTION, check_executor, check_proxy,
+                        check_writable_dir, command, emit, fail, out, progress)
 
 
 @command
@@ -20,8 +20,7 @@ def evaluate(
     seeds: Optional[int] = typer.Option(None, "--seeds", help="Runs per configuration "
                                         "(default: the protocol's 5, 10 or 20)."),
     controller: str = typer.Option("both", "--controller", help="policy, greedy or both."),
-    model: Optional[Path] = typer.Option(None, "--model", help="Policy file (default: the "
-                                         "shipped models/policy.safetensors)."),
+    model: Optional[Path] = MODEL_OPTION,
     spacing: float = typer.Option(1.0, "--spacing", help="Lattice spacing h of the global "
                                   "layer, a."),
     out_dir: Optional[Path] = typer.Option(None, "--out", help="Folder for runs.csv (one row "
@@ -55,6 +54,8 @@ def evaluate(
     from planner.evaluation.runner import evaluate_cases, summarise, write_rows
     from planner.evaluation.suites import SUITES
 
+    if controller not in ("policy", "greedy", "both"):
+        fail(f"--controller: expected policy, greedy or both (got {controller!r})")
     if study is not None or vessel is not None:
         if proxy != "sight":
             fail("--proxy: the studies fly the default proxy rule (sight); drop --proxy")
@@ -67,8 +68,6 @@ def evaluate(
     if seeds is not None and seeds < 1:
         fail(f"--seeds: must be >= 1 (got {seeds})")
     check_executor(backend, workers)
-    if controller not in ("policy", "greedy", "both"):
-        fail(f"--controller: expected policy, greedy or both (got {controller!r})")
     if spacing <= 0:
         fail(f"--spacing: must be > 0 (got {spacing})")
     check_proxy(proxy)
@@ -112,8 +111,6 @@ def _study(study, suite, seeds, controller, model, spacing, out_dir, pairs, vess
         fail(f"--study: unknown study {study!r}; choose from {', '.join(STUDIES)}")
     if suite:
         fail("--study and --suite: run either a study or suites, not both")
-    if controller not in ("policy", "greedy", "both"):
-        fail(f"--controller: expected policy, greedy or both (got {controller!r})")
     if pairs < 1:
         fail(f"--pairs: must be >= 1 (got {pairs})")
     if seed < 0:

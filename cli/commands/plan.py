@@ -7,8 +7,10 @@ from typing import Optional
 
 import typer
 
-from cli.common import (JSON_HELP, PROXY_OPTION, VESSEL_HELP, check_positive, check_proxy,
-                        check_writable_dir, command, emit, fail, out, parse_vector, progress)
+from cli.common import (CONTROLLER_OPTION, JSON_HELP, LOOKAHEAD_OPTION, MODEL_OPTION,
+                        MOVIE_OPTION, PROXY_OPTION, SEED_OPTION, SPACING_OPTION, VESSEL_HELP,
+                        check_flight, check_positive, check_proxy, check_writable_dir, command,
+                        emit, fail, out, parse_vector, progress)
 from cli.scenes import build_world, scene_with_overrides
 
 
@@ -19,19 +21,16 @@ def plan(
                                         "scene's start)."),
     target: Optional[str] = typer.Option(None, "--target", help="X,Y,Z in a (default: the "
                                          "scene's target)."),
-    seed: int = typer.Option(0, "--seed", help="Seeds the robot's initial heading and its "
-                             "Brownian noise (cells come from the scene's rbc.seed)."),
+    seed: int = SEED_OPTION,
     max_steps: int = typer.Option(800, "--max-steps", help="Control-step budget (each step "
                                   "lasts robot.control_dt τ)."),
-    controller: str = typer.Option("policy", "--controller", help="policy (the pretrained "
-                                   "DDPG actor) or greedy (turn toward the waypoint, blind)."),
-    model: Optional[Path] = typer.Option(None, "--model", help="Policy file (default: the "
-                                         "shipped models/policy.safetensors)."),
+    controller: str = CONTROLLER_OPTION,
+    model: Optional[Path] = MODEL_OPTION,
     out_dir: Optional[Path] = typer.Option(None, "--out", help="Folder for trajectory.csv, "
                                            "path.csv, summary.json, plan.png and scene.glb."),
-    movie: bool = typer.Option(False, "--movie", help="Also write movie.gif (needs --out)."),
-    spacing: float = typer.Option(1.0, "--spacing", help="Lattice spacing h, a."),
-    lookahead: float = typer.Option(12.0, "--lookahead", help="Proxy-target look-ahead ℓ, a."),
+    movie: bool = MOVIE_OPTION,
+    spacing: float = SPACING_OPTION,
+    lookahead: float = LOOKAHEAD_OPTION,
     proxy: str = PROXY_OPTION,
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
@@ -45,17 +44,10 @@ def plan(
     """
     from planner.hierarchy import LoopConfig, run_hierarchical
 
-    if controller not in ("policy", "greedy"):
-        fail(f"--controller: expected policy or greedy (got {controller!r})")
-    if max_steps < 0:
-        fail(f"--max-steps: must be >= 0 (got {max_steps})")
-    if seed < 0:
-        fail(f"--seed: must be >= 0 (got {seed})")
+    check_flight(controller, max_steps, seed, movie, out_dir)
     check_positive(spacing, "--spacing")
     check_positive(lookahead, "--lookahead")
     check_proxy(proxy)
-    if movie and out_dir is None:
-        fail("--movie: needs --out DIR to write the movie into")
     check_writable_dir(out_dir)
     spec = scene_with_overrides(vessel, parse_vector(start, "--start"),
                                 parse_vector(target, "--target"))

@@ -7,26 +7,25 @@ from typing import Optional
 
 import typer
 
-from cli.common import (EXECUTOR_HELP, JSON_HELP, RAY_ADDRESS_OPTION, VESSEL_HELP,
-                        WORKERS_OPTION, check_executor, check_positive, check_writable_dir,
-                        command, emit, fail, out, parse_vector, progress)
+from cli.common import (CONTROLLER_OPTION, EXECUTOR_HELP, JSON_HELP, LOOKAHEAD_OPTION,
+                        MODEL_OPTION, MOVIE_OPTION, RAY_ADDRESS_OPTION, SEED_OPTION,
+                        SPACING_OPTION, VESSEL_HELP, WORKERS_OPTION, check_executor,
+                        check_flight, check_positive, check_writable_dir, command, emit, fail,
+                        out, parse_vector, progress)
 from cli.scenes import build_world, scene_with_overrides
 
 
 @command
 def survey(
     vessel: Path = typer.Option(..., "--vessel", help=VESSEL_HELP),
-    seed: int = typer.Option(0, "--seed", help="Seeds the robot's initial heading and its "
-                             "Brownian noise (cells come from the scene's rbc.seed)."),
+    seed: int = SEED_OPTION,
     max_steps: int = typer.Option(3000, "--max-steps", help="Control-step budget of the "
                                   "whole survey (each step lasts robot.control_dt τ)."),
     pattern: str = typer.Option("tour", "--pattern", help="tour (lattice waypoints a sensor "
                                 "width apart, ordered into a short tour) or helix (concentric "
                                 "helices about the axis, like the SI's Movie S4)."),
-    controller: str = typer.Option("policy", "--controller", help="policy (the pretrained "
-                                   "DDPG actor) or greedy (turn toward the waypoint, blind)."),
-    model: Optional[Path] = typer.Option(None, "--model", help="Policy file (default: the "
-                                         "shipped models/policy.safetensors)."),
+    controller: str = CONTROLLER_OPTION,
+    model: Optional[Path] = MODEL_OPTION,
     start: Optional[str] = typer.Option(None, "--start", help="X,Y,Z in a (default: the "
                                         "scene's start)."),
     waypoint_spacing: Optional[float] = typer.Option(
@@ -34,12 +33,12 @@ def survey(
         "(default: the sensor's width 27.5 a for the tour, 19.4 a for the helix)."),
     visit_radius: float = typer.Option(3.0, "--visit-radius", help="A waypoint is visited "
                                        "when the robot comes this close, a."),
-    spacing: float = typer.Option(1.0, "--spacing", help="Lattice spacing h, a."),
-    lookahead: float = typer.Option(12.0, "--lookahead", help="Proxy-target look-ahead ℓ, a."),
+    spacing: float = SPACING_OPTION,
+    lookahead: float = LOOKAHEAD_OPTION,
     out_dir: Optional[Path] = typer.Option(None, "--out", help="Folder for trajectory.csv, "
                                            "waypoints.csv, tour.csv, summary.json, survey.png "
                                            "and scene.glb."),
-    movie: bool = typer.Option(False, "--movie", help="Also write movie.gif (needs --out)."),
+    movie: bool = MOVIE_OPTION,
     seeds: Optional[int] = typer.Option(None, "--seeds", help="Survey once per seed, seeds "
                                         "--seed … --seed + N − 1, and report the means (the "
                                         "survey keys), the worst coverage and time ratio, and "
@@ -62,18 +61,11 @@ def survey(
 
     if pattern not in PATTERNS:
         fail(f"--pattern: expected {' or '.join(PATTERNS)} (got {pattern!r})")
-    if controller not in ("policy", "greedy"):
-        fail(f"--controller: expected policy or greedy (got {controller!r})")
-    if max_steps < 0:
-        fail(f"--max-steps: must be >= 0 (got {max_steps})")
-    if seed < 0:
-        fail(f"--seed: must be >= 0 (got {seed})")
+    check_flight(controller, max_steps, seed, movie, out_dir)
     for value, name in ((waypoint_spacing, "--waypoint-spacing"),
                         (visit_radius, "--visit-radius"), (spacing, "--spacing"),
                         (lookahead, "--lookahead")):
         check_positive(value, name)
-    if movie and out_dir is None:
-        fail("--movie: needs --out DIR to write the movie into")
     check_executor(backend, workers)
     if seeds is not None and seeds < 1:
         fail(f"--seeds: must be >= 1 (got {seeds})")
