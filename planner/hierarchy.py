@@ -65,13 +65,18 @@ class LoopConfig:
     robot against it (greedy and policy alike); on the straight and curved suites with 10 %
     cells ``sight`` turned every failed run into an arrival and cut collisions 7–16×."""
 
-    def proxies(self, world: World, path_or_plan) -> ProxyWaypoints:
-        """The proxy-target generator for a plan (its guide) under this configuration."""
+    def proxies(self, world: World, guide) -> ProxyWaypoints:
+        """The proxy-target generator along ``guide`` under this configuration.
+
+        ``guide`` is a :class:`GlobalPlan` (its guide is followed) or a path, shape (K, 3), a.
+        """
         if self.proxy not in PROXY_RULES:
             raise ValueError(f"proxy must be one of {', '.join(PROXY_RULES)} "
                              f"(got {self.proxy!r})")
         clear = world.feasible if self.proxy == "sight" else None
-        return path_or_plan.waypoints(self.lookahead, clear=clear)
+        if isinstance(guide, GlobalPlan):
+            return guide.waypoints(self.lookahead, clear=clear)
+        return ProxyWaypoints(guide, self.lookahead, clear=clear)
 
 
 #: Proxy-target rules of :class:`LoopConfig`.

@@ -52,7 +52,6 @@ from planner.errors import MicrobotError, PlanningError
 from planner.global_planner.planner import GlobalPlanner, Snap
 from planner.global_planner.shortest_path import _walk
 from planner.global_planner.smoothing import polyline_length, smooth_path
-from planner.global_planner.waypoints import ProxyWaypoints
 from planner.hierarchy import Flight, LoopConfig, RunRecord
 
 PATTERNS = ("tour", "helix")
@@ -803,8 +802,7 @@ def run_survey(world, scene, controller: str = "greedy", policy=None, seed: int 
             continue
         first_row = len(flight.record.t)
         row_leg.extend([k] * (first_row - len(row_leg)))
-        arrived = flight.follow(ProxyWaypoints(guide, cfg.lookahead, clear=world.feasible),
-                                wp_pos[k], replan,
+        arrived = flight.follow(loop.proxies(world, guide), wp_pos[k], replan,
                                 cfg.visit_radius,
                                 min(remaining, _leg_budget(leg_lengths[k], step_length)))
         if arrived is not None:

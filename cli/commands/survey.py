@@ -104,8 +104,8 @@ def survey(
     if out_dir is not None:
         from planner.io.survey_outputs import write_survey_outputs
 
-        outputs = write_survey_outputs(out_dir, world, result, summary, spec.robot.v_sp,
-                                       spec.robot.control_dt, movie=movie)
+        outputs = write_survey_outputs(out_dir, world, result, summary, spec.robot.control_dt,
+                                       movie=movie)
     emit({**summary, "outputs": outputs}, as_json, _render)
 
 

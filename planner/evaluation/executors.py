@@ -10,7 +10,7 @@ thread: parallelism comes from the workers.
 from __future__ import annotations
 
 import os
-from typing import Any, Callable, Iterable, Optional, Sequence
+from typing import Any, Callable, Optional, Sequence
 
 from planner.errors import MicrobotError
 
@@ -22,9 +22,13 @@ class JobError(RuntimeError):
 
 
 def _worker_init() -> None:
+    # The variable reaches a fresh process before numba loads; a Ray worker may have loaded
+    # it already (unpickling the job imports the planner), so set the live pool too.
     os.environ["NUMBA_NUM_THREADS"] = "1"
+    import numba
     import torch
 
+    numba.set_num_threads(1)
     torch.set_num_threads(1)
 
 
@@ -169,13 +173,3 @@ def _run_ray(fn, items, workers, address, name, on_result) -> list:
     finally:
         if started:
             ray.shutdown()
-
-
-def mapper(backend: str, workers: Optional[int] = None, ray_address: Optional[str] = None,
-           name: Callable[[Any], str] = str, on_result=None):
-    """A ``map(fn, items)`` replacement bound to a backend (for evaluate_cases and friends)."""
-
-    def run(fn: Callable, items: Iterable) -> list:
-        return run_jobs(fn, list(items), backend, workers, ray_address, name, on_result)
-
-    return run

@@ -19,7 +19,8 @@ ROW_COLUMNS = ["suite", "config", "group", "seed", "controller", "reached", "ste
 
 
 @functools.lru_cache(maxsize=4)
-def _policy(path: Optional[str]):
+def cached_policy(path: Optional[str]):
+    """The policy at ``path`` (None: the shipped one), loaded once per process."""
     from planner.local.policy_io import load_policy
 
     return load_policy(path)
@@ -39,7 +40,7 @@ def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = No
     plan = planner.plan(case.scene.start, case.scene.target, guide=True)
     rows = []
     for name in controllers:
-        policy = _policy(model) if name == "policy" else None
+        policy = cached_policy(model) if name == "policy" else None
         result = run_hierarchical(world, case.scene, name, policy, seed=case.seed,
                                   loop=LoopConfig(max_steps=case.max_steps, proxy=proxy),
                                   plan=plan, record=False)

@@ -31,7 +31,7 @@ import numpy as np
 
 from planner.config import FlowSpec, RobotSpec, SceneSpec, VesselSpec
 from planner.errors import MicrobotError, PlanningError
-from planner.evaluation.suites import FREE_TARGETS
+from planner.evaluation.suites import FREE_TARGETS, random_direction
 
 STUDIES = ("fig6", "s4", "s5")
 #: Step budgets of the SI's free-space figures.
@@ -202,7 +202,8 @@ def run_fig6(world, scene: SceneSpec, controllers: tuple[str, ...], policy=None,
     v_sp = scene.robot.v_sp
     return {"rows": rows, "fits": fits,
             "lower_bound_slope": 1.0 / v_sp if v_sp > 0 else math.nan,
-            "v_sp": v_sp, "max_steps": max_steps, "seed": seed, "pairs": pairs,
+            "v_sp": v_sp, "max_steps": max_steps, "control_dt": scene.robot.control_dt,
+            "seed": seed, "pairs": pairs,
             "distance_range": list(distance_range), "nodes": planner.lattice.nodes,
             "cells": len(world.cells)}
 
@@ -216,8 +217,7 @@ def free_settings(study: str, seed: int = 0) -> list[tuple[str, RobotSpec, FlowS
     if study == "s4":
         return [(f"r_vw = {r:g}", replace(base, r_vw=float(r)), FlowSpec()) for r in (1, 2, 4)]
     if study == "s5":
-        v = np.random.default_rng(10_000 + seed).standard_normal(3)
-        v /= np.linalg.norm(v)
+        v = random_direction(seed)
         out = [("no flow", base, FlowSpec())]
         for f in (0.5, 0.8):
             out.append((f"|u| = {f:g} v_sp", base,
@@ -226,13 +226,13 @@ def free_settings(study: str, seed: int = 0) -> list[tuple[str, RobotSpec, FlowS
     raise StudyError(f"study: expected one of {', '.join(STUDIES)} (got {study!r})")
 
 
-def _hold_run(world, planner, scene: SceneSpec, target, controller: str, policy, seed: int,
+def _hold_run(world, plan, scene: SceneSpec, target, controller: str, policy, seed: int,
               max_steps: int):
-    """One navigation-and-localisation run: fly to ``target`` and hold it for the budget."""
+    """One navigation-and-localisation run: fly to ``target`` along ``plan`` and hold it for
+    the budget."""
     from planner.hierarchy import Flight, LoopConfig
 
     loop = LoopConfig(max_steps=max_steps)
-    plan = planner.plan(scene.start, target, guide=True, lookahead=loop.lookahead)
     flight = Flight(world, scene, scene.start, controller, policy, seed=seed, loop=loop)
     arrived = flight.follow(loop.proxies(world, plan), target, plan.replan,
                             loop.success_radius, max_steps, hold=True)
@@ -268,6 +268,13 @@ def run_free_study(study: str, controllers: tuple[str, ...], policy=None, runs: 
     planner = GlobalPlanner.build(world, 2.0, endpoints=np.array([free.start, *FREE_TARGETS]))
     jobs = [("targets", t, k) for k, t in enumerate(FREE_TARGETS)]
     jobs += [("localise", LOCALISE_TARGET, k) for k in range(runs)]
+    # A plan depends on the start and the target only, not on the robot or the flow.
+    from planner.hierarchy import LoopConfig
+
+    lookahead = LoopConfig().lookahead
+    plans = {tuple(t): planner.plan(free.start, np.asarray(t, float), guide=True,
+                                    lookahead=lookahead)
+             for t in (*FREE_TARGETS, LOCALISE_TARGET)}
     rows, tracks = [], []
     done = 0
     for label, robot, flow in settings:
@@ -275,7 +282,8 @@ def run_free_study(study: str, controllers: tuple[str, ...], policy=None, runs: 
         for name in controllers:
             for kind, target, k in jobs:
                 run_seed = seed * 1000 + (k if kind == "targets" else 100 + k)
-                flight, arrived = _hold_run(world, planner, scene, np.asarray(target, float),
+                flight, arrived = _hold_run(world, plans[tuple(target)], scene,
+                                            np.asarray(target, float),
                                             name, policy if name == "policy" else None,
                                             run_seed, budget)
                 rec = flight.record.arrays()

@@ -59,7 +59,8 @@ def _robot(**kw) -> RobotSpec:
     return replace(RobotSpec(), **kw)
 
 
-def _random_direction(seed: int) -> np.ndarray:
+def random_direction(seed: int) -> np.ndarray:
+    """A unit vector drawn from ``seed`` (flow directions of the free-space suites and S5)."""
     v = np.random.default_rng(10_000 + seed).standard_normal(3)
     return v / np.linalg.norm(v)
 
@@ -70,7 +71,7 @@ def _free_configs(robot=None, flow_speed=None, label=""):
         def make(i: int, t=t):
             flow = FlowSpec()
             if flow_speed is not None:
-                flow = FlowSpec("uniform", tuple(flow_speed * _random_direction(8 * i + t)))
+                flow = FlowSpec("uniform", tuple(flow_speed * random_direction(8 * i + t)))
             return SceneSpec(vessel=VesselSpec("free"), robot=robot or RobotSpec(), flow=flow,
                              start=(0.0, 0.0, 0.0), target=target)
         sign = "".join("+" if c > 0 else "-" for c in target)

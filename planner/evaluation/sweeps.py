@@ -7,10 +7,9 @@ return the same numbers (wall-clock fields such as ``build_seconds`` aside).
 
 from __future__ import annotations
 
-import functools
 import math
+import os
 from dataclasses import dataclass
-from types import SimpleNamespace
 from typing import Callable, Optional
 
 import numpy as np
@@ -75,7 +74,7 @@ def pairs_sweep(scene: SceneSpec, count: int, seed: int = 0, spacing: float = 1.
     """
     from planner.global_planner.pairs import summarise_pairs
 
-    n_chunks = chunks or 2 * (workers or 2)
+    n_chunks = chunks or 2 * (workers or os.cpu_count() or 1)
     n_chunks = max(1, min(count, n_chunks))
     bounds = np.linspace(0, count, n_chunks + 1).round().astype(int)
     jobs = [PairsChunk(scene, spacing, dijkstra, count, seed, int(a), int(b))
@@ -91,9 +90,8 @@ def pairs_sweep(scene: SceneSpec, count: int, seed: int = 0, spacing: float = 1.
                        name=lambda j: f"pairs {j.first}-{j.stop - 1} (seed {j.seed})",
                        on_result=arrived)
     rows = [row for r in results for row in r["rows"]]
-    lattice = SimpleNamespace(nodes=results[0]["nodes"], edges=results[0]["edges"],
-                              spacing=results[0]["spacing"])
-    summary = summarise_pairs(rows, seed, lattice)
+    first = results[0]
+    summary = summarise_pairs(rows, seed, first["nodes"], first["edges"], first["spacing"])
     summary["build_seconds"] = max(r["build_seconds"] for r in results)
     return {"pairs": rows, "summary": summary}
 
@@ -113,23 +111,17 @@ class SurveyJob:
     config: object  # planner.survey.SurveyConfig
 
 
-@functools.lru_cache(maxsize=4)
-def _policy(path: Optional[str]):
-    from planner.local.policy_io import load_policy
-
-    return load_policy(path)
-
-
 def survey_job(job: SurveyJob) -> dict:
     """The survey summary (``SurveyResult.summary()``) of one seed."""
     import torch
 
+    from planner.evaluation.runner import cached_policy
     from planner.geometry.world import World
     from planner.survey import run_survey
 
     torch.set_num_threads(1)
     world = World.from_scene(job.scene)
-    policy = _policy(job.model) if job.controller == "policy" else None
+    policy = cached_policy(job.model) if job.controller == "policy" else None
     result = run_survey(world, job.scene, job.controller, policy, seed=job.seed,
                         config=job.config)
     return result.summary()

@@ -78,8 +78,10 @@ def pair_row(planner, index: int, start: np.ndarray, target: np.ndarray) -> dict
     return {k: (float(v) if isinstance(v, (float, np.floating)) else v) for k, v in row.items()}
 
 
-def summarise_pairs(rows: list[dict], seed: int, lattice) -> dict:
-    """Means and maxima of the length ratios over the reachable pairs."""
+def summarise_pairs(rows: list[dict], seed: int, nodes: int, edges: int,
+                    spacing: float) -> dict:
+    """Means and maxima of the length ratios over the reachable pairs, with the lattice's
+    size (nodes, edges, spacing in a)."""
     ok = [r for r in rows if r["reachable"]]
 
     def stat(key, fn):
@@ -97,9 +99,9 @@ def summarise_pairs(rows: list[dict], seed: int, lattice) -> dict:
                                                    for r in ok if r["length"] > 0]))
         if ok else math.nan,
         "seed": seed,
-        "nodes": lattice.nodes,
-        "edges": lattice.edges,
-        "spacing": lattice.spacing,
+        "nodes": nodes,
+        "edges": edges,
+        "spacing": spacing,
     }
 
 
@@ -130,7 +132,9 @@ def random_pairs(planner, count: int, seed: int = 0,
         rows.append(pair_row(planner, i, s, t))
         if progress is not None:
             progress(i + 1)
-    return {"pairs": rows, "summary": summarise_pairs(rows, seed, planner.lattice)}
+    lat = planner.lattice
+    return {"pairs": rows,
+            "summary": summarise_pairs(rows, seed, lat.nodes, lat.edges, lat.spacing)}
 
 
 def json_safe(value):

@@ -88,6 +88,8 @@ class ProxyWaypoints:
     #: Sampling step of the straight-line test toward the proxy, a (an inflated cell is at
     #: least 3 a thick, so no cell slips between two samples).
     SIGHT_STEP = 0.5
+    #: Segments tested together when searching back for the farthest one in sight.
+    SIGHT_BATCH = 8
 
     def __init__(self, path: np.ndarray, lookahead: float = 12.0, resolution: float = 0.5,
                  window: Optional[float] = None, history: int = 1000,
@@ -197,18 +199,29 @@ class ProxyWaypoints:
         if self.clear is None or self._segments_clear(r, dense[index:index + 1])[0]:
             return dense[index].copy()
         lo = self._progress
-        good = self._segments_clear(r, dense[lo:index])
-        if not good.any():  # wedged: nothing in sight, keep pushing for the proxy
-            return dense[index].copy()
-        return dense[lo + int(np.flatnonzero(good)[-1])].copy()
+        # Every candidate segment is sampled as finely as the longest one, as one batch would
+        # be; searching back from the proxy in small batches then finds the same farthest
+        # clear point without testing the (usually many) nearer ones.
+        samples = self._samples(np.linalg.norm(dense[lo:index] - r, axis=1).max(initial=0.0))
+        hi = index
+        while hi > lo:
+            a = max(lo, hi - self.SIGHT_BATCH)
+            good = self._segments_clear(r, dense[a:hi], samples)
+            if good.any():
+                return dense[a + int(np.flatnonzero(good)[-1])].copy()
+            hi = a
+        return dense[index].copy()  # wedged: nothing in sight, keep pushing for the proxy
 
-    def _segments_clear(self, r: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    def _samples(self, span: float) -> int:
+        return max(int(np.ceil(span / self.SIGHT_STEP)), 1)
+
+    def _segments_clear(self, r: np.ndarray, ends: np.ndarray,
+                        samples: Optional[int] = None) -> np.ndarray:
         """Whether each straight segment r → ends[m] is clear, bool (M,): one batch test of
-        samples at most SIGHT_STEP apart."""
+        ``samples`` points per segment (default: at most SIGHT_STEP apart on the longest)."""
         if len(ends) == 0:
             return np.zeros(0, dtype=bool)
-        span = float(np.linalg.norm(ends - r, axis=1).max())
-        n = max(int(np.ceil(span / self.SIGHT_STEP)), 1)
+        n = samples or self._samples(float(np.linalg.norm(ends - r, axis=1).max()))
         t = np.arange(1, n + 1) / n
         pts = r + t[None, :, None] * (ends - r)[:, None, :]
         ok = np.asarray(self.clear(pts.reshape(-1, 3)), dtype=bool).reshape(len(ends), n)

@@ -188,16 +188,11 @@ def save_animation(anim, path: str | Path, fps: int = 12, dpi: int = 80) -> None
     Pillow picks the format from the file name and matplotlib (3.8+) refuses a ``format``
     argument per frame, so the temporary file keeps the ``.gif`` suffix.
     """
-    import os
-
     from matplotlib.animation import PillowWriter
 
+    from planner.io.atomic import atomic_path
+
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.partial{path.suffix or '.gif'}")
-    try:
+    with atomic_path(path, suffix=path.suffix or ".gif") as tmp:
         anim.save(str(tmp), writer=PillowWriter(fps=fps), dpi=dpi)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planner.hierarchy import SUCCESS_RADIUS
 from planner.io.plots import plt, save_figure
 
 CONTROLLER_COLOURS = {"policy": "tab:blue", "greedy": "tab:orange"}
@@ -50,8 +51,7 @@ def plot_fig6(result: dict, path, title: str = "") -> None:
     rows = result["rows"]
     fig, ax = plt.subplots(figsize=(11, 7.5))
     x_max = max([r["path_length"] for r in rows] + [1.0]) * 1.05
-    budget_time = result["max_steps"] * (rows[0]["time"] / rows[0]["steps"]
-                                         if rows and rows[0]["steps"] else 0.02)
+    budget_time = result["max_steps"] * result["control_dt"]
     for fit in result["fits"]:
         name = fit["controller"]
         colour = CONTROLLER_COLOURS.get(name, "tab:green")
@@ -152,7 +152,8 @@ def plot_free_grid(result: dict, controller: str, path, title: str = "") -> None
         for j, tr in enumerate(local):
             ax3.plot(tr["t"], tr["distance"], lw=1.2, color=shade(j),
                      label=f"run {tr['run']}")
-        ax3.axhline(2.0, color="tab:red", ls="--", lw=1, label="success radius 2 a")
+        ax3.axhline(SUCCESS_RADIUS, color="tab:red", ls="--", lw=1,
+                    label=f"success radius {SUCCESS_RADIUS:g} a")
         ax3.set_xlabel("time (τ)", fontsize=12)
         ax3.set_ylabel("distance to (−30, −30, −30) (a)", fontsize=11)
         ax3.set_ylim(bottom=0)

@@ -90,7 +90,7 @@ def write_survey_glb(path: Path, world, result) -> None:
     export_meshes(parts, path)
 
 
-def plot_survey(world, result, path, v_sp: float, control_dt: float, title: str = "") -> None:
+def plot_survey(world, result, path, title: str = "") -> None:
     """The survey picture: the vessel with the tour and the trajectory (3D), beside the
     coverage against time with the lower bound marked."""
     from matplotlib.cm import ScalarMappable
@@ -207,8 +207,8 @@ def movie_survey(world, result, path, frames: int = 90, fps: int = 12) -> None:
         path, frames, fps, color="tab:blue", zorder=4)
 
 
-def write_survey_outputs(out_dir: Path, world, result, summary: dict, v_sp: float,
-                         control_dt: float, movie: bool = False) -> dict[str, str]:
+def write_survey_outputs(out_dir: Path, world, result, summary: dict, control_dt: float,
+                         movie: bool = False) -> dict[str, str]:
     """Write every survey output into ``out_dir`` (atomically, all or nothing); returns
     name → final path."""
     out_dir = Path(out_dir)
@@ -222,7 +222,7 @@ def write_survey_outputs(out_dir: Path, world, result, summary: dict, v_sp: floa
         write_waypoints(stage / names["waypoints"], result, control_dt)
         write_tour(stage / names["tour"], result)
         write_survey_glb(stage / names["scene"], world, result)
-        plot_survey(world, result, stage / names["picture"], v_sp, control_dt)
+        plot_survey(world, result, stage / names["picture"])
         if movie:
             movie_survey(world, result, stage / names["movie"])
         (stage / names["summary"]).write_text(json.dumps(

@@ -246,6 +246,7 @@ class Trainer:
             raise MicrobotError("--device cuda: no CUDA device is available here")
         torch.set_num_threads(cfg.threads)
         self.cfg = cfg
+        self.robot = train_robot(cfg)  # the robot the policy learns to steer
         self.out = Path(out_dir)
         self.console = console
         seeds = np.random.SeedSequence(cfg.seed).spawn(4)
@@ -481,7 +482,7 @@ class Trainer:
         return {
             "format": "microbot-checkpoint",
             "config": self.cfg.as_dict(),
-            "robot": {"v_sp": train_robot(self.cfg).v_sp, "w_max": train_robot(self.cfg).w_max},
+            "robot": {"v_sp": self.robot.v_sp, "w_max": self.robot.w_max},
             "updates": self.updates,
             "episodes": self.episodes,
             "env_steps": self.env_steps,
@@ -506,7 +507,7 @@ class Trainer:
             torch.save(self.checkpoint_state(), tmp)
         save_policy(
             self.out / "policy.safetensors", self.agent.actor, self.cfg.sensor_pixel,
-            train_robot(self.cfg).v_sp, train_robot(self.cfg).w_max, self.cfg.success_radius,
+            self.robot.v_sp, self.robot.w_max, self.cfg.success_radius,
             info={"updates": self.updates, "episodes": self.episodes,
                   "wall_seconds": round(self.wall_seconds, 1)},
         )
