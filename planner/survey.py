@@ -50,7 +50,7 @@ from numba import njit
 
 from planner.errors import MicrobotError, PlanningError
 from planner.global_planner.planner import GlobalPlanner, Snap
-from planner.global_planner.shortest_path import _walk
+from planner.global_planner.shortest_path import _walk, distance_field
 from planner.global_planner.smoothing import polyline_length, smooth_path
 from planner.hierarchy import Flight, LoopConfig, RunRecord
 
@@ -687,13 +687,8 @@ def plan_tour(planner: GlobalPlanner, start_snap: Snap, members: np.ndarray,
 
 def _leg_path(lattice, a: int, b: int, limit: float) -> Optional[np.ndarray]:
     """Lattice node path a → b from a search stopped at ``limit`` a; None beyond it."""
-    from scipy.sparse.csgraph import dijkstra
-
-    dist, pred = dijkstra(lattice.graph, directed=lattice.directed, indices=a,
-                          return_predecessors=True, limit=float(limit))
-    if not np.isfinite(dist[b]):
-        return None
-    return _walk(pred.astype(np.int32, copy=False), b)[::-1].copy()
+    field = distance_field(lattice, a, limit=float(limit))
+    return field.path_from_source(b) if field.reachable(b) else None
 
 
 def run_survey(world, scene, controller: str = "greedy", policy=None, seed: int = 0,
