@@ -50,7 +50,7 @@ from numba import njit
 
 from planner.errors import MicrobotError, PlanningError
 from planner.global_planner.planner import GlobalPlanner, Snap
-from planner.global_planner.shortest_path import _walk, distance_field
+from planner.global_planner.shortest_path import walk_predecessors, distance_field
 from planner.global_planner.smoothing import polyline_length, smooth_path
 from planner.hierarchy import Flight, LoopConfig, RunRecord
 
@@ -397,7 +397,7 @@ def distance_matrix(lattice, nodes: np.ndarray, limit: float):
             i = c0 + r
             for j in np.flatnonzero(np.isfinite(D[i])):
                 if j != i:
-                    paths[(i, int(j))] = _walk(pred[r], nodes[j])[::-1].copy()
+                    paths[(i, int(j))] = walk_predecessors(pred[r], nodes[j])[::-1].copy()
     return np.minimum(D, D.T), paths
 
 

@@ -62,16 +62,16 @@ def _reset_peak() -> bool:
 def _child(npz_path: str, backend: str, memory_budget: Optional[int]) -> dict:
     import resource
 
-    from planner.global_planner.lattice import _assemble
+    from planner.global_planner.lattice import assemble_lattice
     from planner.global_planner.shortest_path import distance_field, networkx_graph
 
     # Imports are not the backends' work: load them before any timer starts.
     import networkx  # noqa: F401
     import scipy.sparse.csgraph  # noqa: F401
 
-    from planner.global_planner.shortest_path import _walk
+    from planner.global_planner.shortest_path import walk_predecessors
 
-    _walk(np.array([-1], dtype=np.int32), 0)  # loads the compiled path walk from numba's cache
+    walk_predecessors(np.array([-1], dtype=np.int32), 0)  # loads the compiled path walk from numba's cache
 
     data = np.load(npz_path)
     mask, lo, spacing = data["mask"], data["lo"], float(data["spacing"])
@@ -83,7 +83,7 @@ def _child(npz_path: str, backend: str, memory_budget: Optional[int]) -> dict:
     upper = backend != "scipy-full"
     algorithm = "scipy" if backend == "scipy-full" else backend
     t0 = time.perf_counter()
-    lattice = _assemble(mask, lo, spacing, upper=upper)
+    lattice = assemble_lattice(mask, lo, spacing, upper=upper)
     del mask, data
     graph = networkx_graph(lattice, memory_budget) if backend == "networkx" else None
     build = time.perf_counter() - t0

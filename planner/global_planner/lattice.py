@@ -264,10 +264,10 @@ def build_lattice(world, spacing: float = 1.0, endpoints=None, margin: float = 1
                  memory_budget, hint)
     if 26 * nodes > _INT32_MAX:
         raise PlanningError(f"lattice of ~{nodes:,} nodes is too large for int32 indices; {hint}")
-    return _assemble(mask, lo, float(spacing), upper)
+    return assemble_lattice(mask, lo, float(spacing), upper)
 
 
-def _assemble(mask: np.ndarray, lo: np.ndarray, spacing: float, upper: bool = True) -> Lattice:
+def assemble_lattice(mask: np.ndarray, lo: np.ndarray, spacing: float, upper: bool = True) -> Lattice:
     """CSR adjacency from the feasibility mask, by index arithmetic on a padded grid."""
     shape = mask.shape
     padded = tuple(n + 2 for n in shape)

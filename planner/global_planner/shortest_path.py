@@ -37,7 +37,7 @@ NO_PREDECESSOR = -9999
 
 
 @njit(cache=True)
-def _walk(predecessors, node):
+def walk_predecessors(predecessors, node):
     """Nodes from ``node`` back to the source along the predecessor tree (loop over path only)."""
     count = 1
     n = node
@@ -98,7 +98,7 @@ class DistanceField:
         node = int(node)
         if not self.reachable(node):
             raise PlanningError(f"lattice node {node} is not connected to node {self.source}")
-        return _walk(self.predecessors, node)
+        return walk_predecessors(self.predecessors, node)
 
     def path_from_source(self, node: int) -> np.ndarray:
         """Node ids from the source to ``node``, shape (K,), int64."""

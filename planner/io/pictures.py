@@ -12,7 +12,7 @@ import numpy as np
 from planner.io.plots import plt, save_figure
 
 
-def _view(points: np.ndarray) -> np.ndarray:
+def view_points(points: np.ndarray) -> np.ndarray:
     """World (x, y, z) → display (z, x, y): the vessel axis runs along the wide plot axis."""
     p = np.asarray(points, dtype=float)
     return p[..., [2, 0, 1]]
@@ -29,7 +29,7 @@ def _cells_near(world, points: np.ndarray, radius: float):
     return np.nonzero(d <= radius)[0]
 
 
-def _draw_world(ax, world, route: np.ndarray, cell_radius: float = 14.0,
+def draw_world(ax, world, route: np.ndarray, cell_radius: float = 14.0,
                 cell_alpha: float = 0.55) -> None:
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
@@ -51,12 +51,12 @@ def _draw_world(ax, world, route: np.ndarray, cell_radius: float = 14.0,
     if len(near):
         sub = Cells(world.cells.centers[near], world.cells.axes[near], world.cells.scales[near])
         mesh = cells_mesh(sub, n_radial=6, n_angle=14)
-        tris = _view(mesh.vertices)[mesh.faces]
+        tris = view_points(mesh.vertices)[mesh.faces]
         coll = Poly3DCollection(tris, facecolor=(0.75, 0.1, 0.15, cell_alpha), edgecolor="none")
         ax.add_collection3d(coll)
 
 
-def _equal_box(ax, points: np.ndarray, pad: float = 5.0) -> None:
+def equal_box(ax, points: np.ndarray, pad: float = 5.0) -> None:
     """Equal scales on the three axes, around the given (display-order) points."""
     lo, hi = points.min(axis=0) - pad, points.max(axis=0) + pad
     ax.set_xlim(lo[0], hi[0])
@@ -80,7 +80,7 @@ def _panel_3d(points: np.ndarray) -> tuple[float, float, float, float]:
     return (0.46 - width / 2, 0.67 - height / 2, width, height)
 
 
-def _label_axes(ax) -> None:
+def label_axes(ax) -> None:
     from matplotlib.ticker import MaxNLocator
 
     ax.set_xlabel("z (a)", labelpad=10)
@@ -102,14 +102,14 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
     ax = fig.add_axes(_panel_3d(route if world.vessel.is_free
                                 else np.array(world.vessel.bounds())), projection="3d")
     ax.patch.set_alpha(0)
-    _draw_world(ax, world, route)
-    ax.plot(*_view(result.plan.path).T, color="tab:blue", lw=1.2, ls="--", label="shortest path")
-    sc = ax.scatter(*_view(traj).T, c=t, cmap="viridis", s=3, depthshade=False)
-    ax.scatter(*_view(traj[0]), color="black", s=30, marker="o", label="start")
-    ax.scatter(*_view(result.plan.target), color="tab:orange", s=80, marker="*", label="target")
+    draw_world(ax, world, route)
+    ax.plot(*view_points(result.plan.path).T, color="tab:blue", lw=1.2, ls="--", label="shortest path")
+    sc = ax.scatter(*view_points(traj).T, c=t, cmap="viridis", s=3, depthshade=False)
+    ax.scatter(*view_points(traj[0]), color="black", s=30, marker="o", label="start")
+    ax.scatter(*view_points(result.plan.target), color="tab:orange", s=80, marker="*", label="target")
     box = route if world.vessel.is_free else np.concatenate([route, np.array(world.vessel.bounds())])
-    _equal_box(ax, _view(box))
-    _label_axes(ax)
+    equal_box(ax, view_points(box))
+    label_axes(ax)
     ax.view_init(elev=16, azim=-86)
     ax.set_proj_type("ortho")  # no perspective: the axis ticks line up with the vessel
     handles, labels = ax.get_legend_handles_labels()
@@ -146,12 +146,12 @@ def movie_run(world, result, path: str | Path, frames: int = 80, fps: int = 12) 
     route = np.concatenate([traj, result.plan.path])
     fig = plt.figure(figsize=(6.4, 6.4))
     ax = fig.add_subplot(1, 1, 1, projection="3d")
-    _draw_world(ax, world, route)
-    ax.plot(*_view(result.plan.path).T, color="tab:blue", lw=1, ls="--")
-    ax.scatter(*_view(result.plan.target), color="tab:orange", s=60, marker="*")
+    draw_world(ax, world, route)
+    ax.plot(*view_points(result.plan.path).T, color="tab:blue", lw=1, ls="--")
+    ax.scatter(*view_points(result.plan.target), color="tab:orange", s=60, marker="*")
     box = route if world.vessel.is_free else np.concatenate([route, np.array(world.vessel.bounds())])
-    _equal_box(ax, _view(box))
-    _label_axes(ax)
+    equal_box(ax, view_points(box))
+    label_axes(ax)
     animate_track(fig, ax, traj, lambda i: f"t = {rec['t'][i]:.2f} τ", path, frames, fps,
                   color="tab:green")
 
@@ -168,7 +168,7 @@ def animate_track(fig, ax, traj: np.ndarray, caption, path: str | Path, frames: 
     (dot,) = ax.plot([], [], [], "o", color="black", ms=4, zorder=zorder + 1)
     title = ax.set_title("")
     idx = np.unique(np.linspace(0, len(traj) - 1, frames).astype(int))
-    shown = _view(traj)
+    shown = view_points(traj)
 
     def draw(k: int):
         i = idx[k]

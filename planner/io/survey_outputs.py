@@ -97,7 +97,7 @@ def plot_survey(world, result, path, title: str = "") -> None:
     from matplotlib.colors import Normalize
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-    from planner.io.pictures import _draw_world, _label_axes, _view
+    from planner.io.pictures import draw_world, label_axes, view_points
 
     rec = result.record.arrays()
     traj, t = rec["position"], rec["t"]
@@ -117,12 +117,12 @@ def plot_survey(world, result, path, title: str = "") -> None:
     # Faint cells: in a survey they fill the picture, and the route is what it is about, so
     # the route is drawn over them (no depth sorting) in its true colours.
     ax.computed_zorder = False
-    _draw_world(ax, world, np.concatenate([traj, result.tour_path]), cell_radius=20.0,
+    draw_world(ax, world, np.concatenate([traj, result.tour_path]), cell_radius=20.0,
                 cell_alpha=0.12)
-    ax.plot(*_view(result.tour_path).T, color="tab:blue", lw=1.2, ls="--", alpha=0.9,
+    ax.plot(*view_points(result.tour_path).T, color="tab:blue", lw=1.2, ls="--", alpha=0.9,
             label="tour (shortest path)", zorder=3)
     norm = Normalize(0.0, max(float(t[-1]) if len(t) else 1.0, 1e-9))
-    shown = _view(traj)
+    shown = view_points(traj)
     if len(shown) > 1:
         segs = np.stack([shown[:-1], shown[1:]], axis=1)
         ax.add_collection3d(Line3DCollection(segs, colors=plt.cm.viridis(norm(t[1:])),
@@ -131,21 +131,21 @@ def plot_survey(world, result, path, title: str = "") -> None:
     ax.plot([], [], color=plt.cm.viridis(0.6), lw=1.6, label="trajectory (colour: time)")
     seen = result.visit_step >= 0
     if seen.any():
-        ax.scatter(*_view(result.waypoints[seen]).T, color="tab:green", s=28, marker="o",
+        ax.scatter(*view_points(result.waypoints[seen]).T, color="tab:green", s=28, marker="o",
                    edgecolor="black", linewidth=0.4, depthshade=False, label="waypoint, visited",
                    zorder=5)
     if (~seen).any():
-        ax.scatter(*_view(result.waypoints[~seen]).T, color="tab:red", s=40, marker="X",
+        ax.scatter(*view_points(result.waypoints[~seen]).T, color="tab:red", s=40, marker="X",
                    depthshade=False, label="waypoint, missed", zorder=5)
-    ax.scatter(*_view(result.start), color="black", s=50, marker="o", label="start", zorder=6)
-    box = _view(np.concatenate([traj, result.tour_path, np.array(world.vessel.bounds())]))
+    ax.scatter(*view_points(result.start), color="black", s=50, marker="o", label="start", zorder=6)
+    box = view_points(np.concatenate([traj, result.tour_path, np.array(world.vessel.bounds())]))
     b_lo, b_hi = box.min(axis=0) - 3.0, box.max(axis=0) + 3.0
     ax.set_xlim(b_lo[0], b_hi[0])
     ax.set_ylim(b_lo[1], b_hi[1])
     ax.set_zlim(b_lo[2], b_hi[2])
     # mplot3d fits a box for any rotation, which leaves a long one a fraction of the width.
     ax.set_box_aspect(tuple(b_hi - b_lo), zoom=1.45 if long else 1.0)
-    _label_axes(ax)
+    label_axes(ax)
     if long:
         ax.view_init(elev=16, azim=-86)
         ax.set_proj_type("ortho")
@@ -187,19 +187,19 @@ def plot_survey(world, result, path, title: str = "") -> None:
 
 def movie_survey(world, result, path, frames: int = 90, fps: int = 12) -> None:
     """An animated GIF of the survey: the track growing, with the coverage so far."""
-    from planner.io.pictures import _draw_world, _equal_box, _label_axes, _view, animate_track
+    from planner.io.pictures import draw_world, equal_box, label_axes, view_points, animate_track
 
     rec = result.record.arrays()
     traj = rec["position"]
     fig = plt.figure(figsize=(7, 6.4))
     ax = fig.add_subplot(1, 1, 1, projection="3d")
     ax.computed_zorder = False  # the track over the (faint) cells, as in the picture
-    _draw_world(ax, world, np.concatenate([traj, result.tour_path]), cell_radius=20.0,
+    draw_world(ax, world, np.concatenate([traj, result.tour_path]), cell_radius=20.0,
                 cell_alpha=0.12)
-    ax.scatter(*_view(result.waypoints).T, color="tab:green", s=12, depthshade=False,
+    ax.scatter(*view_points(result.waypoints).T, color="tab:green", s=12, depthshade=False,
                zorder=3)
-    _equal_box(ax, _view(np.concatenate([traj, np.array(world.vessel.bounds())])))
-    _label_axes(ax)
+    equal_box(ax, view_points(np.concatenate([traj, np.array(world.vessel.bounds())])))
+    label_axes(ax)
     ax.view_init(elev=18, azim=-70)
     animate_track(
         fig, ax, traj,
