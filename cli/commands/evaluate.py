@@ -87,7 +87,7 @@ def evaluate(
     if out_dir is not None:
         import json
 
-        from planner.io.atomic import staged_directory
+        from planner.util.atomic import staged_directory
 
         with staged_directory(out_dir) as stage:
             write_rows(rows, stage / "runs.csv")
@@ -167,8 +167,8 @@ def _study(study, suite, seeds, controller, model, spacing, out_dir, pairs, vess
 def _write_study(study: str, result: dict, controllers, out_dir: Path) -> dict:
     import json
 
-    from planner.global_planner.pairs import json_safe
-    from planner.io.atomic import staged_directory
+    from planner.util.jsonsafe import json_safe
+    from planner.util.atomic import staged_directory
     from planner.io.study_pictures import (plot_fig6, plot_free_grid, write_fig6_csv,
                                            write_free_csvs)
 

@@ -131,7 +131,7 @@ def shortest_path(
     def write(folder: Path) -> dict:
         import json
 
-        from planner.global_planner.pairs import json_safe
+        from planner.util.jsonsafe import json_safe
 
         np.savetxt(folder / "path.csv", plan.path, delimiter=",", header="x,y,z",
                    comments="", fmt="%.9g")
@@ -145,7 +145,7 @@ def shortest_path(
 def _write(out_dir: Optional[Path], writer) -> dict:
     if out_dir is None:
         return {}
-    from planner.io.atomic import staged_directory
+    from planner.util.atomic import staged_directory
 
     with staged_directory(out_dir) as stage:
         names = writer(stage)

@@ -74,7 +74,7 @@ def simulate(
         return zip(ids, np.full(robots, step), t, *state.positions.T, *state.orientations.T,
                    state.collisions)
 
-    from planner.io.atomic import atomic_path
+    from planner.util.atomic import atomic_path
 
     def run(writer) -> None:
         if writer:

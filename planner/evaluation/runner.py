@@ -73,7 +73,7 @@ def summarise(rows: list[dict]) -> list[dict]:
 
 
 def write_rows(rows: list[dict], path: Path) -> None:
-    from planner.io.atomic import atomic_path
+    from planner.util.atomic import atomic_path
 
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="") as fh:

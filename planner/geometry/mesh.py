@@ -77,7 +77,7 @@ def export_meshes(parts: dict, path: str | Path) -> None:
     """
     import trimesh
 
-    from planner.io.atomic import atomic_path
+    from planner.util.atomic import atomic_path
 
     path = Path(path)
     suffix = path.suffix.lower()

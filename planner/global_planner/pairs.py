@@ -18,6 +18,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from planner.errors import PlanningError
+from planner.util.jsonsafe import json_safe
 
 COLUMNS = ["pair", "start_x", "start_y", "start_z", "target_x", "target_y", "target_z",
            "straight_line", "lattice_length", "length", "lattice_ratio", "ratio", "reachable"]
@@ -135,19 +136,6 @@ def random_pairs(planner, count: int, seed: int = 0,
     lat = planner.lattice
     return {"pairs": rows,
             "summary": summarise_pairs(rows, seed, lat.nodes, lat.edges, lat.spacing)}
-
-
-def json_safe(value):
-    """JSON has no NaN: those become null."""
-    if isinstance(value, dict):
-        return {k: json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    return value
 
 
 def write_pairs(result: dict, folder: Path) -> dict:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.io.atomic import staged_directory
+from planner.util.atomic import staged_directory
 
 TRAJECTORY_COLUMNS = ["step", "t", "x", "y", "z", "px", "py", "pz", "w1", "w2", "proxy_x",
                       "proxy_y", "proxy_z", "distance", "collisions", "replanned"]

@@ -190,7 +190,7 @@ def save_animation(anim, path: str | Path, fps: int = 12, dpi: int = 80) -> None
     """
     from matplotlib.animation import PillowWriter
 
-    from planner.io.atomic import atomic_path
+    from planner.util.atomic import atomic_path
 
     path = Path(path)
     with atomic_path(path, suffix=path.suffix or ".gif") as tmp:

@@ -10,7 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from planner.io.atomic import atomic_path  # noqa: E402
+from planner.util.atomic import atomic_path  # noqa: E402
 
 
 def save_figure(fig, path: str | Path, dpi: int = 130, tight: bool = True) -> None:

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.global_planner.pairs import json_safe
-from planner.io.atomic import staged_directory
+from planner.util.jsonsafe import json_safe
+from planner.util.atomic import staged_directory
 from planner.io.outputs import TRAJECTORY_COLUMNS
 from planner.io.plots import plt, save_figure
 

@@ -47,7 +47,7 @@ def save_policy(path: str | Path, actor: Actor, sensor_pixel: float, v_sp: float
     """Write an actor as a policy file, atomically."""
     from safetensors.torch import save_file
 
-    from planner.io.atomic import atomic_path
+    from planner.util.atomic import atomic_path
 
     meta = {
         "format": FORMAT,

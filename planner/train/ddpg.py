@@ -498,7 +498,7 @@ class Trainer:
         }
 
     def save(self) -> None:
-        from planner.io.atomic import atomic_path
+        from planner.util.atomic import atomic_path
 
         self.out.mkdir(parents=True, exist_ok=True)
         # Replay first: a checkpoint on disk never points past the memory saved with it.

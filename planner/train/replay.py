@@ -141,7 +141,7 @@ class HindsightReplay:
 
     def save(self, path: Path) -> None:
         """Write the memory to an .npz (no pickles), atomically."""
-        from planner.io.atomic import atomic_path
+        from planner.util.atomic import atomic_path
 
         n = len(self)
         with atomic_path(path) as tmp:
