@@ -19,7 +19,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from planner.config import load_scene
-from planner.geometry.rbc import bounding_radius
+from planner.geometry.rbc import (HALF_THICKNESS_PER_SCALE, RADIUS_PER_SCALE, ROBOT_CLEARANCE,
+                                  THICKNESS_SLOPE, bounding_radius)
 from planner.geometry.world import World
 from planner.sim.dynamics import RobotState, Simulator
 from planner.sim.frame import local_frame
@@ -33,7 +34,7 @@ class PlainRobot:
         self.v = world.vessel
         self.cells = world.cells
         self.tree = cKDTree(world.cells.centers)
-        self.reach = float(bounding_radius(world.cells.scales.max(), 1.0))
+        self.reach = float(bounding_radius(world.cells.scales.max(), ROBOT_CLEARANCE))
         self.robot = robot
         self.dt = robot.control_dt / robot.substeps
 
@@ -45,14 +46,16 @@ class PlainRobot:
                 h = rel @ self.cells.axes[c]
                 rho = math.sqrt(max(rel @ rel - h * h, 0.0))
                 s = self.cells.scales[c]
-                m = 1.0 if inflate else 0.0
-                if rho < 4 * s + m and abs(h) < 0.5 * s + 0.2 * rho + m:
+                m = ROBOT_CLEARANCE if inflate else 0.0
+                if (rho < RADIUS_PER_SCALE * s + m
+                        and abs(h) < HALF_THICKNESS_PER_SCALE * s + THICKNESS_SLOPE * rho + m):
                     hit[i] = True
                     break
         return hit
 
     def feasible(self, p: np.ndarray) -> bool:
-        return bool(self.v.inside(p[None], 1.0)[0] and not self._in_cells(p[None], True)[0])
+        return bool(self.v.inside(p[None], ROBOT_CLEARANCE)[0]
+                    and not self._in_cells(p[None], True)[0])
 
     def step(self, r, p, action, rng):
         e1, e2 = local_frame(p)

@@ -1,4 +1,4 @@
-"""Scene files: the YAML contract of SPEC §9, validated, with every default filled in.
+"""Scene files: the YAML contract of docs/method.md §9, validated, with every default filled in.
 
 All lengths are in units of the robot radius a, speeds in a/τ and times in τ (τ = 1/D_r).
 
@@ -6,17 +6,24 @@ A scene file has the blocks ``vessel`` (required), ``rbc``, ``flow``, ``robot``,
 ``target``. Unknown keys, values of the wrong type or sign and impossible combinations are
 rejected with a :class:`~planner.errors.SceneError` whose message starts with the key, e.g.
 ``vessel.radius: must be > 0 (got -3)``.
+
+Each default is written once, in the spec dataclasses below; the YAML blocks that pydantic
+validates are generated from those dataclasses (:func:`_yaml_block`), so a key, its type and its
+default cannot drift apart.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import typing
 from dataclasses import dataclass, field, replace
+from enum import Enum
 from pathlib import Path
 from typing import Any, Literal, Optional
 
 import yaml
-from pydantic import BaseModel, ConfigDict, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, ValidationError, create_model
 from pydantic.functional_validators import BeforeValidator
 from typing_extensions import Annotated
 
@@ -56,10 +63,26 @@ def _vector3(value: Any) -> tuple[float, float, float]:
     return tuple(_real(v) for v in value)  # type: ignore[return-value]
 
 
+def _pair(value: Any) -> Any:
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise ValueError(f"expected [min, max], got {value!r}")
+    return value
+
+
 Real = Annotated[float, BeforeValidator(_real)]
 Integer = Annotated[int, BeforeValidator(_integer)]
 Boolean = Annotated[bool, BeforeValidator(_boolean)]
 Vector3 = Annotated[tuple[float, float, float], BeforeValidator(_vector3)]
+Pair = Annotated[tuple[Real, Real], BeforeValidator(_pair)]
+
+#: The strict YAML type of each annotation the spec dataclasses use.
+_STRICT_TYPES: dict[Any, Any] = {
+    float: Real,
+    int: Integer,
+    bool: Boolean,
+    tuple[float, float, float]: Vector3,
+    tuple[float, float]: Pair,
+}
 
 
 def _positive(name: str, value: Optional[float]) -> None:
@@ -67,81 +90,61 @@ def _positive(name: str, value: Optional[float]) -> None:
         raise SceneError(f"{name}: must be > 0 (got {value:g})")
 
 
-class _Block(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+# ---------------------------------------------------------------------------------------------
+# The one list of each kind.
 
 
-class _VesselBlock(_Block):
-    kind: Literal["free", "straight", "curved"]
-    radius: Optional[Real] = None
-    length: Optional[Real] = None
-    k1: Optional[Real] = None
-    k2: Optional[Real] = None
-    r0: Optional[Real] = None
-    r1: Optional[Real] = None
-    r_avg: Optional[Real] = None
+class _Kind(str, Enum):
+    """A kind spelled as in the YAML; ``str()`` and f-strings give that spelling."""
+
+    def __str__(self) -> str:
+        return self.value
 
 
-class _RbcBlock(_Block):
-    volume_fraction: Real = 0.0
-    scale: tuple[Real, Real] = (1.5, 2.0)
-    seed: Integer = 0
+class VesselKind(_Kind):
+    """The vessel kinds (docs/method.md §2); their order is the compiled kernels' code."""
 
-    @field_validator("scale", mode="before")
-    @classmethod
-    def _scale_pair(cls, value: Any) -> Any:
-        if not isinstance(value, (list, tuple)) or len(value) != 2:
-            raise ValueError(f"expected [min, max], got {value!r}")
-        return value
+    FREE = "free"
+    STRAIGHT = "straight"
+    CURVED = "curved"
 
 
-class _FlowBlock(_Block):
-    kind: Literal["none", "uniform", "poiseuille"] = "none"
-    velocity: Optional[Vector3] = None
-    max_speed: Optional[Real] = None
+class FlowKind(_Kind):
+    """The background-flow kinds (docs/method.md §1), in the order of the kernels' codes."""
+
+    NONE = "none"
+    UNIFORM = "uniform"
+    POISEUILLE = "poiseuille"
 
 
-class _RobotBlock(_Block):
-    v_sp: Real = 100.0
-    r_vw: Real = 1.0
-    d_t: Real = 4.0 / 3.0
-    d_r: Real = 1.0
-    control_dt: Real = 0.02
-    substeps: Integer = 100
-    noise: Boolean = True
+#: The vessel kinds as the YAML spells them, in kernel-code order.
+VESSEL_KINDS: tuple[str, ...] = tuple(k.value for k in VesselKind)
+#: The flow kinds as the YAML spells them, in kernel-code order.
+FLOW_KINDS: tuple[str, ...] = tuple(k.value for k in FlowKind)
 
-
-class _SceneFile(_Block):
-    vessel: _VesselBlock
-    rbc: Optional[_RbcBlock] = None
-    flow: Optional[_FlowBlock] = None
-    robot: Optional[_RobotBlock] = None
-    start: Optional[Vector3] = None
-    target: Optional[Vector3] = None
+#: The robot radius a: the unit of every length, and the clearance a robot centre keeps from
+#: the vessel wall, its ends and every cell.
+ROBOT_RADIUS = 1.0
 
 
 # ---------------------------------------------------------------------------------------------
-# Resolved specs: plain frozen dataclasses with every value filled in.
+# Resolved specs: plain frozen dataclasses with every value filled in. Their defaults are the
+# scene defaults.
 
-VESSEL_KEYS = {
-    "free": (),
-    "straight": ("radius", "length"),
-    "curved": ("length", "k1", "k2", "r0", "r1", "r_avg"),
-}
-VESSEL_DEFAULTS = {
-    "radius": 50.0,
-    "length": 500.0,
-    "k1": 0.05,
-    "k2": 0.02,
-    "r0": 10.0,
-    "r1": 15.0,
-    "r_avg": 25.0,
+#: The geometry keys each vessel kind takes (besides ``kind``).
+VESSEL_KEYS: dict[str, tuple[str, ...]] = {
+    VesselKind.FREE: (),
+    VesselKind.STRAIGHT: ("radius", "length"),
+    VesselKind.CURVED: ("length", "k1", "k2", "r0", "r1", "r_avg"),
 }
 
 
 @dataclass(frozen=True)
 class VesselSpec:
-    """Vessel geometry (SPEC §2). Unused fields keep their defaults and are ignored."""
+    """Vessel geometry (docs/method.md §2). Unused fields keep their defaults and are ignored.
+
+    ``kind`` is one of :data:`VESSEL_KINDS`.
+    """
 
     kind: str
     radius: float = 50.0
@@ -172,18 +175,18 @@ class RbcSpec:
 class FlowSpec:
     """Background flow u(r): none, uniform (``velocity``, a/τ) or Poiseuille (``max_speed``).
 
-    ``max_speed`` is the signed centreline speed along the axis tangent (+z): a negative value
-    flows toward z = 0.
+    ``kind`` is one of :data:`FLOW_KINDS`. ``max_speed`` is the signed centreline speed along
+    the axis tangent (+z): a negative value flows toward z = 0.
     """
 
-    kind: str = "none"
+    kind: str = FlowKind.NONE.value
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     max_speed: float = 0.0
 
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """Robot and integration parameters of Eq. 1 (SPEC §1)."""
+    """Robot and integration parameters of Eq. 1 (docs/method.md §1)."""
 
     v_sp: float = 100.0
     r_vw: float = 1.0
@@ -201,14 +204,24 @@ class RobotSpec:
 
 @dataclass(frozen=True)
 class SceneSpec:
-    """A whole scene: everything needed to rebuild the world and the run, as plain values."""
+    """A whole scene: everything needed to rebuild the world and the run, as plain values.
+
+    ``start`` and ``target`` (a) default to :func:`default_endpoints` of the vessel.
+    """
 
     vessel: VesselSpec
     rbc: RbcSpec = field(default_factory=RbcSpec)
     flow: FlowSpec = field(default_factory=FlowSpec)
     robot: RobotSpec = field(default_factory=RobotSpec)
-    start: tuple[float, float, float] = (0.0, 0.0, 1.0)
-    target: tuple[float, float, float] = (0.0, 0.0, 499.0)
+    start: Optional[tuple[float, float, float]] = None
+    target: Optional[tuple[float, float, float]] = None
+
+    def __post_init__(self) -> None:
+        start, target = default_endpoints(self.vessel)
+        if self.start is None:
+            object.__setattr__(self, "start", start)
+        if self.target is None:
+            object.__setattr__(self, "target", target)
 
     def with_overrides(self, **changes: Any) -> "SceneSpec":
         """A copy with top-level fields replaced (``start``, ``target``, ``robot``...)."""
@@ -217,16 +230,16 @@ class SceneSpec:
     def as_yaml(self) -> dict:
         """The scene as a YAML-ready dict that :func:`parse_scene` reads back to an equal spec."""
         out: dict[str, Any] = {"vessel": self.vessel.as_yaml()}
-        if self.vessel.kind != "free":
+        if self.vessel.kind != VesselKind.FREE:
             out["rbc"] = {
                 "volume_fraction": self.rbc.volume_fraction,
                 "scale": list(self.rbc.scale),
                 "seed": self.rbc.seed,
             }
         flow: dict[str, Any] = {"kind": self.flow.kind}
-        if self.flow.kind == "uniform":
+        if self.flow.kind == FlowKind.UNIFORM:
             flow["velocity"] = list(self.flow.velocity)
-        elif self.flow.kind == "poiseuille":
+        elif self.flow.kind == FlowKind.POISEUILLE:
             flow["max_speed"] = self.flow.max_speed
         out["flow"] = flow
         out["robot"] = dict(vars(self.robot))
@@ -235,13 +248,62 @@ class SceneSpec:
         return out
 
 
+# ---------------------------------------------------------------------------------------------
+# The YAML blocks, generated from the specs.
+
+
+class _Block(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _yaml_block(spec: type, unset: tuple[str, ...] = (), **types: Any) -> type[_Block]:
+    """The pydantic model of one YAML block: a key per field of the dataclass ``spec``.
+
+    Each key has the strict type of its field's annotation (or the one given in ``types``) and
+    the field's default, except the keys in ``unset``: those default to None, "not given",
+    because their meaning depends on other keys (the resolver fills them in).
+    """
+    hints = typing.get_type_hints(spec)
+    keys: dict[str, Any] = {}
+    for f in dataclasses.fields(spec):
+        kind = types.get(f.name, _STRICT_TYPES.get(hints[f.name]))
+        if kind is None:
+            raise TypeError(f"{spec.__name__}.{f.name}: no strict YAML type for {hints[f.name]}")
+        if f.name in unset:
+            keys[f.name] = (Optional[kind], None)
+        elif f.default is dataclasses.MISSING:
+            keys[f.name] = (kind, ...)
+        else:
+            keys[f.name] = (kind, f.default)
+    return create_model(f"_{spec.__name__}Block", __base__=_Block, **keys)
+
+
+_VesselBlock = _yaml_block(
+    VesselSpec,
+    unset=tuple(f.name for f in dataclasses.fields(VesselSpec) if f.name != "kind"),
+    kind=Literal[VESSEL_KINDS],
+)
+_RbcBlock = _yaml_block(RbcSpec)
+_FlowBlock = _yaml_block(FlowSpec, unset=("velocity", "max_speed"), kind=Literal[FLOW_KINDS])
+_RobotBlock = _yaml_block(RobotSpec)
+
+
+class _SceneFile(_Block):
+    vessel: _VesselBlock  # type: ignore[valid-type]
+    rbc: Optional[_RbcBlock] = None  # type: ignore[valid-type]
+    flow: Optional[_FlowBlock] = None  # type: ignore[valid-type]
+    robot: Optional[_RobotBlock] = None  # type: ignore[valid-type]
+    start: Optional[Vector3] = None
+    target: Optional[Vector3] = None
+
+
 def default_endpoints(vessel: VesselSpec) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """Default start and target: the vessel axis 1 a inside each end; free space: origin to
-    (30, 30, 30), one of the eight free-space targets of SPEC §8."""
-    if vessel.kind == "free":
+    """Default start and target: the vessel axis one robot radius inside each end; free space:
+    origin to (30, 30, 30), one of the eight free-space targets of docs/method.md §8."""
+    if vessel.kind == VesselKind.FREE:
         return (0.0, 0.0, 0.0), (30.0, 30.0, 30.0)
-    z0, z1 = 1.0, vessel.length - 1.0
-    if vessel.kind == "straight":
+    z0, z1 = ROBOT_RADIUS, vessel.length - ROBOT_RADIUS
+    if vessel.kind == VesselKind.STRAIGHT:
         return (0.0, 0.0, z0), (0.0, 0.0, z1)
     return (
         (0.0, vessel.r1 * math.cos(vessel.k1 * z0), z0),
@@ -249,7 +311,7 @@ def default_endpoints(vessel: VesselSpec) -> tuple[tuple[float, ...], tuple[floa
     )
 
 
-def _resolve_vessel(block: _VesselBlock) -> VesselSpec:
+def _resolve_vessel(block: Any) -> VesselSpec:
     allowed = VESSEL_KEYS[block.kind]
     given = {k: v for k, v in block.model_dump().items() if k != "kind" and v is not None}
     for key in given:
@@ -258,36 +320,39 @@ def _resolve_vessel(block: _VesselBlock) -> VesselSpec:
             raise SceneError(
                 f"vessel.{key}: not a key of a {block.kind} vessel (its keys: {keys})"
             )
-    values = {k: given.get(k, VESSEL_DEFAULTS[k]) for k in allowed}
-    spec = VesselSpec(kind=block.kind, **values)
-    if block.kind == "straight":
+    spec = VesselSpec(kind=block.kind, **given)  # the keys not given keep their defaults
+    clearance = ROBOT_RADIUS
+    if block.kind == VesselKind.STRAIGHT:
         _positive("vessel.radius", spec.radius)
-        if spec.radius <= 1.0:
+        if spec.radius <= clearance:
             raise SceneError(
-                f"vessel.radius: must exceed the robot's 1 a clearance (got {spec.radius:g})"
+                f"vessel.radius: must exceed the robot's {clearance:g} a clearance "
+                f"(got {spec.radius:g})"
             )
-    if block.kind in ("straight", "curved"):
+    if block.kind in (VesselKind.STRAIGHT, VesselKind.CURVED):
         _positive("vessel.length", spec.length)
-        if spec.length <= 2.0:
-            raise SceneError(f"vessel.length: must exceed 2 a (got {spec.length:g})")
-    if block.kind == "curved":
+        if spec.length <= 2 * clearance:
+            raise SceneError(
+                f"vessel.length: must exceed {2 * clearance:g} a (got {spec.length:g})"
+            )
+    if block.kind == VesselKind.CURVED:
         _positive("vessel.r_avg", spec.r_avg)
         for key in ("k1", "k2", "r0", "r1"):
             if getattr(spec, key) < 0:
                 raise SceneError(f"vessel.{key}: must be >= 0 (got {getattr(spec, key):g})")
-        if spec.r_avg - spec.r0 <= 1.0:
+        if spec.r_avg - spec.r0 <= clearance:
             raise SceneError(
                 f"vessel.r0: the section radius r0 cos(k2 z) + r_avg can fall to "
-                f"{spec.r_avg - spec.r0:g}, inside the robot's 1 a clearance; "
-                f"keep r0 < r_avg - 1 (r_avg is {spec.r_avg:g})"
+                f"{spec.r_avg - spec.r0:g}, inside the robot's {clearance:g} a clearance; "
+                f"keep r0 < r_avg - {clearance:g} (r_avg is {spec.r_avg:g})"
             )
     return spec
 
 
-def _resolve_rbc(block: Optional[_RbcBlock], vessel: VesselSpec) -> RbcSpec:
+def _resolve_rbc(block: Any, vessel: VesselSpec) -> RbcSpec:
     if block is None:
         return RbcSpec()
-    spec = RbcSpec(block.volume_fraction, (block.scale[0], block.scale[1]), block.seed)
+    spec = RbcSpec(**block.model_dump())
     if not 0.0 <= spec.volume_fraction < 1.0:
         raise SceneError(
             f"rbc.volume_fraction: must be in [0, 1) (got {spec.volume_fraction:g}); "
@@ -298,36 +363,38 @@ def _resolve_rbc(block: Optional[_RbcBlock], vessel: VesselSpec) -> RbcSpec:
         raise SceneError(f"rbc.scale: expected 0 < min <= max (got [{lo:g}, {hi:g}])")
     if spec.seed < 0:
         raise SceneError(f"rbc.seed: must be >= 0 (got {spec.seed})")
-    if vessel.kind == "free" and spec.volume_fraction > 0:
+    if vessel.kind == VesselKind.FREE and spec.volume_fraction > 0:
         raise SceneError(
             "rbc.volume_fraction: free space holds no cells; use a straight or curved vessel"
         )
     return spec
 
 
-def _resolve_flow(block: Optional[_FlowBlock], vessel: VesselSpec) -> FlowSpec:
+def _resolve_flow(block: Any, vessel: VesselSpec) -> FlowSpec:
     if block is None:
         return FlowSpec()
-    if block.kind != "uniform" and block.velocity is not None:
-        raise SceneError(f"flow.velocity: only a uniform flow takes a velocity (kind is {block.kind})")
-    if block.kind != "poiseuille" and block.max_speed is not None:
+    if block.kind != FlowKind.UNIFORM and block.velocity is not None:
+        raise SceneError(
+            f"flow.velocity: only a uniform flow takes a velocity (kind is {block.kind})"
+        )
+    if block.kind != FlowKind.POISEUILLE and block.max_speed is not None:
         raise SceneError(
             f"flow.max_speed: only a poiseuille flow takes max_speed (kind is {block.kind})"
         )
-    if block.kind == "uniform":
+    if block.kind == FlowKind.UNIFORM:
         if block.velocity is None:
             raise SceneError("flow.velocity: a uniform flow needs velocity: [ux, uy, uz]")
-        return FlowSpec("uniform", tuple(block.velocity))  # type: ignore[arg-type]
-    if block.kind == "poiseuille":
-        if vessel.kind == "free":
+        return FlowSpec(block.kind, tuple(block.velocity))
+    if block.kind == FlowKind.POISEUILLE:
+        if vessel.kind == VesselKind.FREE:
             raise SceneError("flow.kind: a poiseuille flow needs a vessel; free space has none")
         if block.max_speed is None:
             raise SceneError("flow.max_speed: a poiseuille flow needs max_speed (a/τ)")
-        return FlowSpec("poiseuille", max_speed=block.max_speed)
+        return FlowSpec(block.kind, max_speed=block.max_speed)
     return FlowSpec()
 
 
-def _resolve_robot(block: Optional[_RobotBlock]) -> RobotSpec:
+def _resolve_robot(block: Any) -> RobotSpec:
     if block is None:
         return RobotSpec()
     spec = RobotSpec(**block.model_dump())
@@ -389,19 +456,18 @@ def parse_scene(data: Any, source: str = "scene") -> SceneSpec:
         robot = _resolve_robot(raw.robot)
     except SceneError as exc:
         raise SceneError(f"{source}: {exc}") from None
-    start, target = default_endpoints(vessel)
     return SceneSpec(
         vessel=vessel,
         rbc=rbc,
         flow=flow,
         robot=robot,
-        start=tuple(raw.start) if raw.start is not None else start,  # type: ignore[arg-type]
-        target=tuple(raw.target) if raw.target is not None else target,  # type: ignore[arg-type]
+        start=None if raw.start is None else tuple(raw.start),  # type: ignore[arg-type]
+        target=None if raw.target is None else tuple(raw.target),  # type: ignore[arg-type]
     )
 
 
 def load_scene(path: str | Path) -> SceneSpec:
-    """Read and validate a scene YAML file (SPEC §9)."""
+    """Read and validate a scene YAML file (docs/method.md §9)."""
     path = Path(path)
     try:
         text = path.read_text()

@@ -7,7 +7,8 @@ import math
 import pytest
 import yaml
 
-from planner.config import RobotSpec, load_scene, parse_scene
+from planner.config import (FLOW_KINDS, VESSEL_KEYS, VESSEL_KINDS, FlowKind, FlowSpec, RbcSpec,
+                            RobotSpec, SceneSpec, VesselKind, VesselSpec, load_scene, parse_scene)
 from planner.errors import SceneError
 
 
@@ -27,6 +28,38 @@ def test_round_trip(tmp_path):
     path = tmp_path / "again.yaml"
     path.write_text(yaml.safe_dump(s.as_yaml()))
     assert load_scene(path) == s
+
+
+def test_yaml_defaults_are_the_spec_defaults():
+    # Empty blocks and blocks that spell out every default both give the dataclass defaults:
+    # the YAML model is generated from the dataclasses, so the two cannot drift apart.
+    empty = parse_scene({"vessel": {"kind": "straight"}, "rbc": {}, "flow": {}, "robot": {}})
+    assert (empty.rbc, empty.flow, empty.robot) == (RbcSpec(), FlowSpec(), RobotSpec())
+    spec = VesselSpec("straight")
+    assert (empty.vessel.radius, empty.vessel.length) == (spec.radius, spec.length)
+    full = parse_scene({"vessel": {"kind": "straight"}, "robot": dict(vars(RobotSpec())),
+                        "rbc": {"volume_fraction": 0.0, "scale": [1.5, 2.0], "seed": 0}})
+    assert full.robot == RobotSpec() and full.rbc == RbcSpec()
+
+
+def test_default_endpoints_follow_the_vessel():
+    s = SceneSpec(VesselSpec("straight", radius=10, length=80))
+    assert s.start == (0.0, 0.0, 1.0) and s.target == (0.0, 0.0, 79.0)
+    assert SceneSpec(VesselSpec("free")).start == (0.0, 0.0, 0.0)
+    assert SceneSpec(VesselSpec("free"), start=(1.0, 2.0, 3.0)).start == (1.0, 2.0, 3.0)
+
+
+def test_kinds_are_one_enumeration():
+    assert VESSEL_KINDS == ("free", "straight", "curved") == tuple(VESSEL_KEYS)
+    assert FLOW_KINDS == ("none", "uniform", "poiseuille")
+    assert str(VesselKind.CURVED) == f"{VesselKind.CURVED}" == "curved" == VesselKind.CURVED
+    assert f"{FlowKind.UNIFORM}" == "uniform"
+    with pytest.raises(SceneError) as info:
+        parse_scene({"vessel": {"kind": "bent"}}, source="s.yaml")
+    assert all(f"'{kind}'" in str(info.value) for kind in VESSEL_KINDS)
+    with pytest.raises(SceneError) as info:
+        parse_scene({"vessel": {"kind": "free"}, "flow": {"kind": "swirl"}}, source="s.yaml")
+    assert all(f"'{kind}'" in str(info.value) for kind in FLOW_KINDS)
 
 
 def test_v_sp_zero_and_noise_off_are_valid():

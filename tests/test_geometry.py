@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from planner.config import RbcSpec, VesselSpec
+from planner.config import VESSEL_KINDS, RbcSpec, VesselSpec
 from planner.errors import PlacementError
+from planner.geometry import kernels, rbc
 from planner.geometry.placement import place_cells, random_unit_vectors
 from planner.geometry.rbc import (SHAPE_VOLUME, Cells, cell_volume, evans_fung_mesh,
                                   orthonormal_basis)
@@ -70,6 +71,34 @@ def test_shape_dimensions():
     assert cells.contains(np.array([[4 * s + 0.99, 0, 0]]), inflate=True)[0]
     assert not cells.contains(np.array([[4 * s + 1.01, 0, 0]]), inflate=True)[0]
     assert cells.contains(np.array([[0, 0, 0.5 * s + 0.99]]), inflate=True)[0]
+
+
+def test_shape_constants_are_the_documented_shape():
+    shape = (rbc.RADIUS_PER_SCALE, rbc.HALF_THICKNESS_PER_SCALE, rbc.THICKNESS_SLOPE)
+    assert shape == (4.0, 0.5, 0.2)
+    assert rbc.RIM_HALF_THICKNESS_PER_SCALE == 1.3 and rbc.COLLISION_LIPSCHITZ == 1.2
+    assert rbc.ROBOT_CLEARANCE == 1.0
+    assert SHAPE_VOLUME == 2.0 * math.pi * (8.0 + 25.6 / 3.0)
+
+
+def test_kernel_struct_is_named_and_built_from_its_parts(crowded_world):
+    w = crowded_world.kernel_args()
+    cells = ("centers", "axes", "scales", "bound_r2")
+    assert w._fields == kernels.VesselParams._fields + cells + kernels.CellBins._fields
+    assert kernels.KIND_CODES == {kind: code for code, kind in enumerate(VESSEL_KINDS)}
+    assert w.kind == kernels.KIND_STRAIGHT and (w.radius, w.length) == (25.0, 60.0)
+    assert isinstance(w.radius, float) and w.scales.shape == (len(crowded_world.cells),)
+
+
+def test_small_and_large_point_batches_agree(crowded_world, rng):
+    # Up to SERIAL_MAX_POINTS points run a plain loop, more the parallel one: same answers.
+    lo, hi = crowded_world.vessel.bounds()
+    pts = rng.uniform(lo, hi, (3000, 3))
+    chunks = np.array_split(np.arange(len(pts)), 60)
+    assert max(map(len, chunks)) <= kernels.SERIAL_MAX_POINTS < len(pts)
+    for test in (crowded_world.feasible, crowded_world.occupied, crowded_world.in_cells):
+        whole = test(pts)
+        assert np.array_equal(np.concatenate([test(pts[c]) for c in chunks]), whole)
 
 
 def test_kernels_agree_with_reference(crowded_world, rng):

@@ -4,44 +4,120 @@ These are the hot paths: a control step tests 100 substep positions per robot, a
 1 331 voxel centres and a lattice millions of grid points. Each test looks only at the cells
 registered in the point's bin of a uniform grid (:mod:`planner.geometry.spatial`).
 
-The world is passed to every kernel as one tuple (see :meth:`World.kernel_args`):
-
-    (vessel_params, centers, axes, scales, bound_r2, grid_lo, grid_inv_bin, grid_dims,
-     bin_start, bin_items)
-
-with ``vessel_params = [kind, R, L, k1, k2, r0, r1, r_avg]`` (kind 0 free, 1 straight,
-2 curved).
+The world reaches every kernel as one :class:`WorldArrays` (see :meth:`World.kernel_args`), a
+flat named tuple that numba compiles like a plain one: its fields are read by name at no cost
+(calling a kernel from Python costs ~1.5 µs more than with a plain tuple). The
+cell shape is that of :mod:`planner.geometry.rbc`, whose constants numba freezes into the
+compiled code (so a change to them needs the cache cleared: numba only watches this file).
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 from numba import njit, prange
 
-KIND_FREE, KIND_STRAIGHT, KIND_CURVED = 0, 1, 2
+from planner.config import VESSEL_KINDS, VesselKind
+from planner.geometry.rbc import (
+    HALF_THICKNESS_PER_SCALE,
+    RADIUS_PER_SCALE,
+    RIM_HALF_THICKNESS_PER_SCALE,
+    ROBOT_CLEARANCE,
+    THICKNESS_SLOPE,
+)
+
+#: The kernels' integer code of each vessel kind: its position in :data:`VESSEL_KINDS`.
+KIND_CODES = {kind: code for code, kind in enumerate(VESSEL_KINDS)}
+KIND_FREE = KIND_CODES[VesselKind.FREE]
+KIND_STRAIGHT = KIND_CODES[VesselKind.STRAIGHT]
+KIND_CURVED = KIND_CODES[VesselKind.CURVED]
+
+
+class VesselParams(NamedTuple):
+    """A vessel as the kernels read it (:meth:`Vessel.kernel_params`); lengths in a.
+
+    Only the fields of ``kind`` matter: straight uses ``radius`` and ``length``, curved
+    ``length``, ``k1``, ``k2``, ``r0``, ``r1`` and ``r_avg``; free space none.
+    """
+
+    kind: int  # KIND_FREE, KIND_STRAIGHT or KIND_CURVED
+    radius: float
+    length: float
+    k1: float
+    k2: float
+    r0: float
+    r1: float
+    r_avg: float
+
+
+class CellBins(NamedTuple):
+    """A uniform bin grid over cells in CSR form (:class:`~planner.geometry.spatial.CellGrid`).
+
+    Bin (i, j, k) covers ``bin_lo + (i, j, k) / inv_bin`` onward and holds the cells
+    ``bin_items[bin_start[b]:bin_start[b + 1]]``, ``b = (i dims[1] + j) dims[2] + k``.
+    """
+
+    bin_lo: np.ndarray  # (3,) float64, a
+    inv_bin: float  # 1 / bin edge, 1/a
+    bin_dims: np.ndarray  # (3,) int64
+    bin_start: np.ndarray  # (n_bins + 1,) int64
+    bin_items: np.ndarray  # int64 cell indices
+
+
+def flat_struct(name: str, module: str, doc: str, *parts) -> type:
+    """A NamedTuple whose fields are those of ``parts`` in order.
+
+    Each part is a NamedTuple class (all its fields) or a ``(field, type)`` pair. The result is
+    flat because numba's parallel loops cannot read a tuple nested in a tuple; the kernels
+    then take any such struct that has the fields they read (e.g. :func:`section` only the
+    :class:`VesselParams` ones). Build one with ``Struct(**part._asdict(), field=value, ...)``.
+    """
+    fields: list[tuple[str, type]] = []
+    for part in parts:
+        fields += list(part.__annotations__.items()) if isinstance(part, type) else [part]
+    struct = NamedTuple(name, fields)
+    struct.__module__ = module  # numba's cache and pickle find the class by its module
+    struct.__doc__ = doc
+    return struct
+
+
+WorldArrays = flat_struct(
+    "WorldArrays", __name__,
+    """A world as the kernels read it (:meth:`World.kernel_args`): the :class:`VesselParams`
+    fields, then the M cells (``centers`` (M, 3) a, unit ``axes`` (M, 3), ``scales`` (M,) a,
+    ``bound_r2`` (M,): squared radius of each inflated bounding sphere, a²), then the
+    :class:`CellBins` fields.""",
+    VesselParams,
+    ("centers", np.ndarray),
+    ("axes", np.ndarray),
+    ("scales", np.ndarray),
+    ("bound_r2", np.ndarray),
+    CellBins,
+)
 
 
 @njit(cache=True, inline="always")
-def section(vp, z):
-    """Axis offset y_c(z) and section radius R_c(z) (x_c is always 0)."""
-    kind = int(vp[0])
-    if kind == KIND_CURVED:
-        return vp[6] * math.cos(vp[3] * z), vp[5] * math.cos(vp[4] * z) + vp[7]
-    return 0.0, vp[1]
+def section(vessel, z):
+    """Axis offset y_c(z) and section radius R_c(z) (x_c is always 0); ``vessel`` is any struct
+    with the :class:`VesselParams` fields."""
+    if vessel.kind == KIND_CURVED:
+        return (vessel.r1 * math.cos(vessel.k1 * z),
+                vessel.r0 * math.cos(vessel.k2 * z) + vessel.r_avg)
+    return 0.0, vessel.radius
 
 
 @njit(cache=True, inline="always")
-def inside_vessel(vp, x, y, z, clearance):
+def inside_vessel(vessel, x, y, z, clearance):
     """True when (x, y, z) is inside the vessel with ``clearance`` from the wall and ends."""
-    if int(vp[0]) == KIND_FREE:
+    if vessel.kind == KIND_FREE:
         return True
-    if z < clearance or z > vp[2] - clearance:
+    if z < clearance or z > vessel.length - clearance:
         return False
-    yc, radius = section(vp, z)
+    yc, radius = section(vessel, z)
     limit = radius - clearance
     if limit < 0.0:
         return False
@@ -50,18 +126,28 @@ def inside_vessel(vp, x, y, z, clearance):
 
 
 @njit(cache=True, inline="always")
-def in_cells(world, x, y, z, inflate):
-    """True when (x, y, z) lies in a cell; ``inflate`` tests a robot centre (collision)."""
-    centers, axes, scales, bound_r2 = world[1], world[2], world[3], world[4]
-    lo, inv_bin, dims, start, items = world[5], world[6], world[7], world[8], world[9]
-    if scales.shape[0] == 0:
-        return False
+def bin_of(bins, x, y, z):
+    """Index of the bin holding (x, y, z), or -1 outside the grid; ``bins`` is any struct with
+    the :class:`CellBins` fields."""
+    lo, inv_bin, dims = bins.bin_lo, bins.inv_bin, bins.bin_dims
     i = int(math.floor((x - lo[0]) * inv_bin))
     j = int(math.floor((y - lo[1]) * inv_bin))
     k = int(math.floor((z - lo[2]) * inv_bin))
     if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
+        return -1
+    return (i * dims[1] + j) * dims[2] + k
+
+
+@njit(cache=True, inline="always")
+def in_cells(world, x, y, z, inflate):
+    """True when (x, y, z) lies in a cell; ``inflate`` tests a robot centre (collision)."""
+    centers, axes, scales, bound_r2 = world.centers, world.axes, world.scales, world.bound_r2
+    if scales.shape[0] == 0:
         return False
-    b = (i * dims[1] + j) * dims[2] + k
+    b = bin_of(world, x, y, z)
+    if b < 0:
+        return False
+    start, items = world.bin_start, world.bin_items
     for q in range(start[b], start[b + 1]):
         c = items[q]
         rx = x - centers[c, 0]
@@ -75,16 +161,18 @@ def in_cells(world, x, y, z, inflate):
         rho2 = max(d2 - h * h, 0.0)
         # Cheap rejects before the square root: too far from the axis or above the rim.
         if inflate:
-            r_max = 4.0 * s + 1.0
-            if rho2 >= r_max * r_max or abs(h) >= 0.5 * s + 0.2 * r_max + 1.0:
+            r_max = RADIUS_PER_SCALE * s + ROBOT_CLEARANCE
+            if rho2 >= r_max * r_max or abs(h) >= (HALF_THICKNESS_PER_SCALE * s
+                                                   + THICKNESS_SLOPE * r_max + ROBOT_CLEARANCE):
                 continue
-            if abs(h) < 0.5 * s + 0.2 * math.sqrt(rho2) + 1.0:
+            if abs(h) < (HALF_THICKNESS_PER_SCALE * s + THICKNESS_SLOPE * math.sqrt(rho2)
+                         + ROBOT_CLEARANCE):
                 return True
         else:
-            r_max = 4.0 * s
-            if rho2 > r_max * r_max or abs(h) > 1.3 * s:
+            r_max = RADIUS_PER_SCALE * s
+            if rho2 > r_max * r_max or abs(h) > RIM_HALF_THICKNESS_PER_SCALE * s:
                 continue
-            if abs(h) <= 0.5 * s + 0.2 * math.sqrt(rho2):
+            if abs(h) <= HALF_THICKNESS_PER_SCALE * s + THICKNESS_SLOPE * math.sqrt(rho2):
                 return True
     return False
 
@@ -92,15 +180,19 @@ def in_cells(world, x, y, z, inflate):
 @njit(cache=True, inline="always")
 def feasible(world, x, y, z):
     """True when a robot centre at (x, y, z) keeps 1 a from the wall, the ends and every cell."""
-    return inside_vessel(world[0], x, y, z, 1.0) and not in_cells(world, x, y, z, True)
+    return (inside_vessel(world, x, y, z, ROBOT_CLEARANCE)
+            and not in_cells(world, x, y, z, True))
 
 
 @njit(cache=True, inline="always")
 def occupied(world, x, y, z):
     """What the sensor sees: True inside a cell (exact approximate shape) or outside the vessel."""
-    return (not inside_vessel(world[0], x, y, z, 0.0)) or in_cells(world, x, y, z, False)
+    return (not inside_vessel(world, x, y, z, 0.0)) or in_cells(world, x, y, z, False)
 
 
+#: Below this many points a kernel runs as a plain serial loop: even on one thread a parallel
+#: launch costs a few µs, more than the work (measured: 1 point 2 µs serial, 6 µs parallel).
+SERIAL_MAX_POINTS = 64
 #: Below this many points a kernel runs on the calling thread alone: waking the pool costs
 #: more than it saves, and far more when other processes hold the cores.
 PARALLEL_MIN_POINTS = 20_000
@@ -113,8 +205,8 @@ def threads_for(work: int, threshold: int = PARALLEL_MIN_POINTS):
     """Run the parallel kernels inside on one thread when ``work`` is small.
 
     The kernels are all compiled with ``parallel=True``: numba's parallel loops run faster
-    than its plain ones even on one thread (measured ~3x here), so small calls keep that code
-    and only drop the thread pool.
+    than its plain ones even on one thread (measured ~2-3x from a few hundred points on), so
+    small calls keep that code and only drop the thread pool.
     """
     if work >= threshold:
         yield
@@ -127,9 +219,25 @@ def threads_for(work: int, threshold: int = PARALLEL_MIN_POINTS):
         numba.set_num_threads(previous)
 
 
+def map_points(parallel, serial, n_points: int, *args):
+    """Run a per-point kernel over ``n_points`` points: ``serial`` (its plain-loop twin) up to
+    :data:`SERIAL_MAX_POINTS`, else ``parallel``, on one thread below
+    :data:`PARALLEL_MIN_POINTS`. Both must compute the same thing point by point."""
+    if n_points <= SERIAL_MAX_POINTS:
+        return serial(*args)
+    with threads_for(n_points):
+        return parallel(*args)
+
+
 @njit(cache=True, parallel=True)
 def _feasible_points(world, points, out):
     for p in prange(points.shape[0]):
+        out[p] = feasible(world, points[p, 0], points[p, 1], points[p, 2])
+
+
+@njit(cache=True)
+def _feasible_points_serial(world, points, out):
+    for p in range(points.shape[0]):
         out[p] = feasible(world, points[p, 0], points[p, 1], points[p, 2])
 
 
@@ -139,33 +247,43 @@ def _occupied_points(world, points, out):
         out[p] = occupied(world, points[p, 0], points[p, 1], points[p, 2])
 
 
+@njit(cache=True)
+def _occupied_points_serial(world, points, out):
+    for p in range(points.shape[0]):
+        out[p] = occupied(world, points[p, 0], points[p, 1], points[p, 2])
+
+
 @njit(cache=True, parallel=True)
 def _in_cells_points(world, points, inflate, out):
     for p in prange(points.shape[0]):
         out[p] = in_cells(world, points[p, 0], points[p, 1], points[p, 2], inflate)
 
 
-def feasible_points(world, points):
-    """Feasibility of many robot centres. points (P, 3) -> bool (P,)."""
+@njit(cache=True)
+def _in_cells_points_serial(world, points, inflate, out):
+    for p in range(points.shape[0]):
+        out[p] = in_cells(world, points[p, 0], points[p, 1], points[p, 2], inflate)
+
+
+def feasible_points(world: WorldArrays, points: np.ndarray) -> np.ndarray:
+    """Feasibility of many robot centres. points (P, 3) float64 C-contiguous -> bool (P,)."""
     out = np.empty(points.shape[0], dtype=np.bool_)
-    with threads_for(len(points)):
-        _feasible_points(world, points, out)
+    map_points(_feasible_points, _feasible_points_serial, len(points), world, points, out)
     return out
 
 
-def occupied_points(world, points):
+def occupied_points(world: WorldArrays, points: np.ndarray) -> np.ndarray:
     """Sensor occupancy of many points. points (P, 3) -> bool (P,)."""
     out = np.empty(points.shape[0], dtype=np.bool_)
-    with threads_for(len(points)):
-        _occupied_points(world, points, out)
+    map_points(_occupied_points, _occupied_points_serial, len(points), world, points, out)
     return out
 
 
-def in_cells_points(world, points, inflate):
+def in_cells_points(world: WorldArrays, points: np.ndarray, inflate: bool) -> np.ndarray:
     """Cell membership of many points (cells only, vessel ignored). (P, 3) -> bool (P,)."""
     out = np.empty(points.shape[0], dtype=np.bool_)
-    with threads_for(len(points)):
-        _in_cells_points(world, points, inflate, out)
+    map_points(_in_cells_points, _in_cells_points_serial, len(points), world, points, inflate,
+               out)
     return out
 
 

@@ -1,7 +1,8 @@
-"""Random sequential placement of non-overlapping cells to a volume fraction (SPEC §2).
+"""Random sequential placement of non-overlapping cells to a volume fraction.
 
-Candidates (scale ``s ~ U[lo, hi]``, a uniformly random axis, a centre uniform in the vessel)
-are drawn in batches (near the target, scales are capped so a cell cannot overshoot it); a candidate is kept when its whole surface lies inside the vessel, it
+The method is docs/method.md §2. Candidates (scale ``s ~ U[lo, hi]``, a uniformly random axis,
+a centre uniform in the vessel) are drawn in batches (near the target, scales are capped so a
+cell cannot overshoot it); a candidate is kept when its whole surface lies inside the vessel, it
 keeps a small gap from every cell kept so far, it leaves the ``keep_clear`` robot positions
 free, and it does not push the volume fraction past the target's upper tolerance. Placement
 stops once ``Σ V_cell / V_vessel`` is within ±0.5 percentage points of the target.
@@ -19,10 +20,12 @@ import numpy as np
 from planner.config import RbcSpec
 from planner.errors import PlacementError
 from planner.geometry.rbc import (
+    ROBOT_CLEARANCE,
     SHAPE_VOLUME,
     Cells,
     bounding_radius,
     cell_volume,
+    inside_shape,
     orthonormal_basis,
     surface_template,
 )
@@ -55,11 +58,11 @@ def _surface_points(centers, axes, scales) -> np.ndarray:
 
 
 def _inside_shape(points, center, axis, scale, margin) -> np.ndarray:
-    """Points (..., 3) inside one cell's approximate shape grown by ``margin``."""
+    """Points (..., 3) strictly inside one cell's approximate shape grown by ``margin`` (a)."""
     rel = points - center
     h = rel @ axis
     rho = np.sqrt(np.maximum((rel * rel).sum(axis=-1) - h * h, 0.0))
-    return (rho < 4.0 * scale + margin) & (np.abs(h) < 0.5 * scale + 0.2 * rho + margin)
+    return inside_shape(rho, h, scale, margin, strict=True)
 
 
 def place_cells(
@@ -140,7 +143,7 @@ def place_cells(
                 misses += 1
                 continue
             if clear is not None and _inside_shape(
-                clear, c[q], n[q], s[q], 1.0 + KEEP_CLEAR_MARGIN
+                clear, c[q], n[q], s[q], ROBOT_CLEARANCE + KEEP_CLEAR_MARGIN
             ).any():
                 misses += 1
                 continue

@@ -15,6 +15,10 @@ with it when its centre has ``rho < 4 s + 1`` and ``|h| < 0.5 s + 0.2 rho + 1``.
 
 with R0 = 3.91, C0 = 0.81, C2 = 7.83, C4 = -4.39 (µm), scaled so that its diameter is 8 s.
 
+The shape constants below are the only place these numbers are written: the compiled kernels
+(:mod:`planner.geometry.kernels`, the clearance bound of
+:mod:`planner.global_planner.visibility`), placement and the reference test here all read them.
+
 Lengths are in a.
 """
 
@@ -24,18 +28,51 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Volume of the approximate shape per s³, a³.
-SHAPE_VOLUME = 2.0 * np.pi * (8.0 + 25.6 / 3.0)
+from planner.config import ROBOT_RADIUS
+
+#: Rim radius of the approximate shape per unit scale: a cell of scale s is 8 s across.
+RADIUS_PER_SCALE = 4.0
+#: Half-thickness on the axis per unit scale (the cell is 1 s thick at its centre).
+HALF_THICKNESS_PER_SCALE = 0.5
+#: Growth of the half-thickness per a of distance from the axis: the cones' slope.
+THICKNESS_SLOPE = 0.2
+#: Half-thickness at the rim per unit scale: 0.5 + 0.2 × 4 = 1.3.
+RIM_HALF_THICKNESS_PER_SCALE = HALF_THICKNESS_PER_SCALE + THICKNESS_SLOPE * RADIUS_PER_SCALE
+#: Clearance a robot centre keeps from every cell: the robot radius, 1 a.
+ROBOT_CLEARANCE = ROBOT_RADIUS
+#: Lipschitz constant of the collision function max(rho - 4s - 1, |h| - 0.5s - 0.2rho - 1).
+COLLISION_LIPSCHITZ = 1.0 + THICKNESS_SLOPE
+
+#: Volume of the approximate shape per s³, a³: ∫₀^{4} 2π rho · 2 (0.5 + 0.2 rho) drho
+#: = 2π (8 + 25.6 / 3) ≈ 103.9.
+SHAPE_VOLUME = 2.0 * np.pi * (
+    HALF_THICKNESS_PER_SCALE * RADIUS_PER_SCALE**2
+    + 2.0 * THICKNESS_SLOPE * RADIUS_PER_SCALE**3 / 3.0
+)
 
 # Evans–Fung constants in µm (diameter 2 R0 = 7.82 µm).
 _EF_R0, _EF_C0, _EF_C2, _EF_C4 = 3.91, 0.81, 7.83, -4.39
 
 
-def bounding_radius(scale: np.ndarray, inflate: float = 1.0) -> np.ndarray:
+def inside_shape(rho, h, scale, margin: float = 0.0, strict: bool = False):
+    """Whether points at distance ``rho`` from a cell's axis and height ``h`` along it lie in
+    the approximate shape of scale ``scale`` grown by ``margin`` (a).
+
+    ``strict`` uses < instead of <= (the collision test of a robot centre, ``margin`` 1 a,
+    treats touching as free). Arguments broadcast; returns bool of their broadcast shape.
+    """
+    r_max = RADIUS_PER_SCALE * scale + margin
+    h_max = HALF_THICKNESS_PER_SCALE * scale + THICKNESS_SLOPE * rho + margin
+    if strict:
+        return (rho < r_max) & (np.abs(h) < h_max)
+    return (rho <= r_max) & (np.abs(h) <= h_max)
+
+
+def bounding_radius(scale: np.ndarray, inflate: float = ROBOT_CLEARANCE) -> np.ndarray:
     """Radius of a sphere about the centre that holds the (inflated) approximate shape, a."""
     scale = np.asarray(scale, dtype=float)
-    rho = 4.0 * scale + inflate
-    h = 0.5 * scale + 0.2 * rho + inflate
+    rho = RADIUS_PER_SCALE * scale + inflate
+    h = HALF_THICKNESS_PER_SCALE * scale + THICKNESS_SLOPE * rho + inflate
     return np.sqrt(rho**2 + h**2)
 
 
@@ -115,9 +152,9 @@ class Cells:
             h = rel @ n
             rho = np.sqrt(np.maximum((rel**2).sum(axis=1) - h**2, 0.0))
             if inflate:
-                hit |= (rho < 4 * s + 1) & (np.abs(h) < 0.5 * s + 0.2 * rho + 1)
+                hit |= inside_shape(rho, h, s, ROBOT_CLEARANCE, strict=True)
             else:
-                hit |= (rho <= 4 * s) & (np.abs(h) <= 0.5 * s + 0.2 * rho)
+                hit |= inside_shape(rho, h, s)
         return hit
 
     def as_records(self) -> list[dict]:
@@ -134,15 +171,17 @@ def surface_template(n_angle: int = 48, n_radial: int = 10, n_height: int = 4) -
     Used by placement to test cell-cell overlap. Shape (K, 3).
     """
     theta = np.linspace(0.0, 2 * np.pi, n_angle, endpoint=False)
-    rim_h = np.linspace(-1.3, 1.3, n_height)
+    rim_h = np.linspace(-RIM_HALF_THICKNESS_PER_SCALE, RIM_HALF_THICKNESS_PER_SCALE, n_height)
     ring = np.stack([np.cos(theta), np.sin(theta)], axis=1)
-    rim = np.concatenate([np.column_stack([4.0 * ring, np.full(n_angle, h)]) for h in rim_h])
+    rim = np.concatenate(
+        [np.column_stack([RADIUS_PER_SCALE * ring, np.full(n_angle, h)]) for h in rim_h]
+    )
     faces = []
-    for rho in np.linspace(0.0, 4.0, n_radial):
-        count = max(1, int(round(n_angle * rho / 4.0)))
+    for rho in np.linspace(0.0, RADIUS_PER_SCALE, n_radial):
+        count = max(1, int(round(n_angle * rho / RADIUS_PER_SCALE)))
         t = np.linspace(0.0, 2 * np.pi, count, endpoint=False)
         disc = np.column_stack([rho * np.cos(t), rho * np.sin(t)])
-        h = 0.5 + 0.2 * rho
+        h = HALF_THICKNESS_PER_SCALE + THICKNESS_SLOPE * rho
         faces.append(np.column_stack([disc, np.full(count, h)]))
         faces.append(np.column_stack([disc, np.full(count, -h)]))
     return np.concatenate([rim] + faces)
@@ -150,8 +189,8 @@ def surface_template(n_angle: int = 48, n_radial: int = 10, n_height: int = 4) -
 
 def evans_fung_half_thickness(r: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """Half-thickness of the exact biconcave shape at distance r from its axis, a."""
-    stretch = 4.0 * scale / _EF_R0  # a per µm of the reference cell
-    x2 = np.clip((np.asarray(r, dtype=float) / (4.0 * scale)) ** 2, 0.0, 1.0)
+    stretch = RADIUS_PER_SCALE * scale / _EF_R0  # a per µm of the reference cell
+    x2 = np.clip((np.asarray(r, dtype=float) / (RADIUS_PER_SCALE * scale)) ** 2, 0.0, 1.0)
     return 0.5 * stretch * np.sqrt(1.0 - x2) * (_EF_C0 + _EF_C2 * x2 + _EF_C4 * x2**2)
 
 
@@ -162,7 +201,7 @@ def evans_fung_mesh(scale: float = 1.0, n_radial: int = 16, n_angle: int = 32):
     """
     import trimesh
 
-    radius = 4.0 * scale
+    radius = RADIUS_PER_SCALE * scale
     # Radii from the axis to the rim, clustered toward the rim (sin spacing).
     r = radius * np.sin(np.linspace(0.0, np.pi / 2, n_radial + 1))
     z = evans_fung_half_thickness(r, scale)

@@ -1,4 +1,4 @@
-"""Vessel geometry (SPEC §2): free space, a straight cylinder and the curved vessel.
+"""Vessel geometry (docs/method.md §2): free space, a straight cylinder and the curved vessel.
 
 Every vessel runs along z from 0 to L. Its cross-section in each z-slice is a disc of radius
 ``R_c(z)`` centred on the axis point ``(x_c(z), y_c(z))``; distances to the axis are measured
@@ -18,9 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.config import VesselSpec
-
-KIND_CODES = {"free": 0, "straight": 1, "curved": 2}
+from planner.config import VesselKind, VesselSpec
+from planner.geometry.kernels import KIND_CODES, VesselParams
 
 
 @dataclass(frozen=True)
@@ -41,7 +40,7 @@ class Vessel:
 
     @property
     def is_free(self) -> bool:
-        return self.spec.kind == "free"
+        return self.spec.kind == VesselKind.FREE
 
     @property
     def length(self) -> float:
@@ -54,16 +53,16 @@ class Vessel:
         """Axis point in the z-slice, shape ``z.shape + (2,)``: columns (x_c, y_c), a."""
         z = np.asarray(z, dtype=float)
         out = np.zeros(z.shape + (2,))
-        if self.kind == "curved":
+        if self.kind == VesselKind.CURVED:
             out[..., 1] = self.spec.r1 * np.cos(self.spec.k1 * z)
         return out
 
     def section_radius(self, z: np.ndarray) -> np.ndarray:
         """Section radius R_c(z), a, same shape as ``z`` (inf in free space)."""
         z = np.asarray(z, dtype=float)
-        if self.kind == "free":
+        if self.kind == VesselKind.FREE:
             return np.full(z.shape, np.inf)
-        if self.kind == "straight":
+        if self.kind == VesselKind.STRAIGHT:
             return np.full(z.shape, self.spec.radius)
         return self.spec.r0 * np.cos(self.spec.k2 * z) + self.spec.r_avg
 
@@ -77,7 +76,7 @@ class Vessel:
         z = np.asarray(z, dtype=float)
         t = np.zeros(z.shape + (3,))
         t[..., 2] = 1.0
-        if self.kind == "curved":
+        if self.kind == VesselKind.CURVED:
             t[..., 1] = -self.spec.r1 * self.spec.k1 * np.sin(self.spec.k1 * z)
         return t / np.linalg.norm(t, axis=-1, keepdims=True)
 
@@ -109,9 +108,9 @@ class Vessel:
     def volume(self) -> float:
         """Vessel volume, a³: ∫ π R_c(z)² dz over [0, L] (inf in free space)."""
         s = self.spec
-        if self.kind == "free":
+        if self.kind == VesselKind.FREE:
             return math.inf
-        if self.kind == "straight":
+        if self.kind == VesselKind.STRAIGHT:
             return math.pi * s.radius**2 * s.length
         length, k2 = s.length, s.k2
         if k2 == 0:
@@ -123,9 +122,9 @@ class Vessel:
 
     def max_radius(self) -> float:
         """Largest section radius over [0, L], a."""
-        if self.kind == "straight":
+        if self.kind == VesselKind.STRAIGHT:
             return self.spec.radius
-        if self.kind == "curved":
+        if self.kind == VesselKind.CURVED:
             z = np.linspace(0.0, self.spec.length, 4097)
             return float(self.section_radius(z).max())
         return math.inf
@@ -143,10 +142,10 @@ class Vessel:
         )
         return lo, hi
 
-    def kernel_params(self) -> np.ndarray:
-        """Parameters for the compiled kernels: [kind, R, L, k1, k2, r0, r1, r_avg]."""
+    def kernel_params(self) -> VesselParams:
+        """The vessel as the compiled kernels read it (every length a float, in a)."""
         s = self.spec
-        return np.array(
-            [KIND_CODES[s.kind], s.radius, s.length, s.k1, s.k2, s.r0, s.r1, s.r_avg],
-            dtype=np.float64,
+        return VesselParams(
+            KIND_CODES[s.kind], float(s.radius), float(s.length), float(s.k1), float(s.k2),
+            float(s.r0), float(s.r1), float(s.r_avg),
         )

@@ -9,7 +9,7 @@ import numpy as np
 from planner.config import RbcSpec, SceneSpec, VesselSpec
 from planner.geometry import kernels
 from planner.geometry.placement import place_cells
-from planner.geometry.rbc import Cells
+from planner.geometry.rbc import ROBOT_CLEARANCE, Cells
 from planner.geometry.spatial import CellGrid
 from planner.geometry.vessel import Vessel
 
@@ -62,23 +62,18 @@ class World:
             return 0.0
         return float(self.cells.volumes.sum() / self.vessel.volume)
 
-    def kernel_args(self) -> tuple:
-        """The world as the tuple of arrays the compiled kernels take."""
+    def kernel_args(self) -> kernels.WorldArrays:
+        """The world as the compiled kernels read it (built once)."""
         return self._args
 
     def __post_init__(self) -> None:
-        g = self.grid
-        args = (
-            self.vessel.kernel_params(),
-            np.ascontiguousarray(self.cells.centers, dtype=np.float64),
-            np.ascontiguousarray(self.cells.axes, dtype=np.float64),
-            np.ascontiguousarray(self.cells.scales, dtype=np.float64),
-            np.ascontiguousarray(g.bound_r2, dtype=np.float64),
-            np.ascontiguousarray(g.lo, dtype=np.float64),
-            float(1.0 / g.bin_size),
-            np.ascontiguousarray(g.dims, dtype=np.int64),
-            g.bin_start,
-            g.bin_items,
+        args = kernels.WorldArrays(
+            **self.vessel.kernel_params()._asdict(),
+            centers=np.ascontiguousarray(self.cells.centers, dtype=np.float64),
+            axes=np.ascontiguousarray(self.cells.axes, dtype=np.float64),
+            scales=np.ascontiguousarray(self.cells.scales, dtype=np.float64),
+            bound_r2=np.ascontiguousarray(self.grid.bound_r2, dtype=np.float64),
+            **self.grid.kernel_bins()._asdict(),
         )
         object.__setattr__(self, "_args", args)
 
@@ -127,7 +122,7 @@ class World:
                 return f"outside the vessel (z must lie in [1, {v.length - 1:g}])"
             if not v.inside(p, clearance=0.0)[0]:
                 return "outside the vessel wall"
-            if not v.inside(p, clearance=1.0)[0]:
+            if not v.inside(p, clearance=ROBOT_CLEARANCE)[0]:
                 return "closer than 1 a (the robot radius) to the wall or an end"
         if self.in_cells(p, inflate=False)[0]:
             return "inside a red blood cell"

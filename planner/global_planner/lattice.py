@@ -1,4 +1,4 @@
-"""The 26-neighbour lattice of SPEC §6: nodes at the feasible robot centres, as a CSR graph.
+"""The 26-neighbour lattice of docs/method.md §6: the feasible robot centres as a CSR graph.
 
 Grid node ``(i, j, k)`` sits at ``lo + h (i, j, k)`` (h the spacing, default 1 a). Over a
 vessel the grid covers the vessel's bounding box; in free space it covers the box around the
@@ -267,7 +267,8 @@ def build_lattice(world, spacing: float = 1.0, endpoints=None, margin: float = 1
     return assemble_lattice(mask, lo, float(spacing), upper)
 
 
-def assemble_lattice(mask: np.ndarray, lo: np.ndarray, spacing: float, upper: bool = True) -> Lattice:
+def assemble_lattice(mask: np.ndarray, lo: np.ndarray, spacing: float,
+                     upper: bool = True) -> Lattice:
     """CSR adjacency from the feasibility mask, by index arithmetic on a padded grid."""
     shape = mask.shape
     padded = tuple(n + 2 for n in shape)

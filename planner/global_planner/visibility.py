@@ -6,7 +6,7 @@ sharp rim between two samples — string pulling pushes every shortcut right up 
 so such clips are the rule, not the exception. Instead of fixed sampling we use a *clearance
 bound* ``F(p)`` (in a) with two properties:
 
-* ``F(p) >= 0`` exactly when a robot centre may sit at ``p`` (SPEC §2), and
+* ``F(p) >= 0`` exactly when a robot centre may sit at ``p`` (docs/method.md §2), and
 * ``F(p)`` never exceeds the distance from ``p`` to the infeasible set,
 
 so a segment is clear when it is *sphere-traced*: from a point with bound ``F`` the next
@@ -18,9 +18,10 @@ largest possible intrusion. The bound is built from
 * the wall: ``(R_c(z) - 1 - d) / L_wall`` with ``L_wall = sqrt(1 + (r1 k1 + r0 k2)^2)`` the
   Lipschitz constant of ``R_c(z) - d`` for the curved vessel (1 for a cylinder), and the ends
   ``z - 1`` and ``L - 1 - z``;
-* each cell: ``max(rho - 4s - 1, |h| - 0.5s - 0.2 rho - 1) / 1.2`` (the collision test of SPEC
-  §2 written as one 1.2-Lipschitz function, negative inside, so divided by 1.2 it bounds the
-  distance) or the distance to the cell's inflated bounding sphere, whichever is larger;
+* each cell: ``max(rho - 4s - 1, |h| - 0.5s - 0.2 rho - 1) / 1.2`` (the collision test of
+  docs/method.md §2 written as one 1.2-Lipschitz function, negative inside, so divided by 1.2
+  it bounds the distance; the shape constants are those of :mod:`planner.geometry.rbc`) or
+  the distance to the cell's inflated bounding sphere, whichever is larger;
 * ``cap`` (default 4 a): cells are indexed in a private bin grid in which every cell is
   registered wherever it comes within ``cap`` of a bin, so one bin lookup suffices.
 
@@ -30,12 +31,20 @@ All lengths are in a (robot radius).
 from __future__ import annotations
 
 import math
-
 import numpy as np
 from numba import njit, prange
 
+from planner.config import VesselKind
 from planner.geometry import kernels
-from planner.geometry.rbc import bounding_radius
+from planner.geometry.kernels import CellBins, VesselParams
+from planner.geometry.rbc import (
+    COLLISION_LIPSCHITZ,
+    HALF_THICKNESS_PER_SCALE,
+    RADIUS_PER_SCALE,
+    ROBOT_CLEARANCE,
+    THICKNESS_SLOPE,
+)
+from planner.geometry.spatial import CellGrid
 
 #: Largest intrusion tolerated at the end of a shrinking trace step, a.
 ETA = 1e-4
@@ -44,96 +53,77 @@ MAX_STEPS = 200_000
 #: Smallest trace step for guide margins, a: the guide's margin is a preference, so a 0.01 a
 #: shortfall is harmless and the traces along it are 100× cheaper.
 GUIDE_ETA = 1e-2
-#: Arrays shorter than this are handled by the serial kernels: on a busy 2-core machine a
-#: parallel launch costs milliseconds, more than the work.
-PARALLEL_MIN = 4096
 #: Clearance bounds are capped here, a; margins must stay below it.
 DEFAULT_CAP = 4.0
+
+
+ClearanceArrays = kernels.flat_struct(
+    "ClearanceArrays", __name__,
+    """What the clearance kernels read (:func:`clearance_args`): the
+    :class:`~planner.geometry.kernels.VesselParams` fields, ``wall_lipschitz`` (see
+    :func:`wall_lipschitz`), the bound's ``cap`` (a), the M cells (``centers`` (M, 3) a, unit
+    ``axes`` (M, 3), ``scales`` (M,) a, ``bound_radius`` (M,): radius of each inflated bounding
+    sphere, a), then the :class:`~planner.geometry.kernels.CellBins` fields of a grid in which
+    each cell is registered wherever it comes within ``cap`` of a bin.""",
+    VesselParams,
+    ("wall_lipschitz", float),
+    ("cap", float),
+    ("centers", np.ndarray),
+    ("axes", np.ndarray),
+    ("scales", np.ndarray),
+    ("bound_radius", np.ndarray),
+    CellBins,
+)
 
 
 def wall_lipschitz(vessel) -> float:
     """Lipschitz constant of ``R_c(z) - d(x, y, z)`` for the vessel (1 for straight/free)."""
     s = vessel.spec
-    if vessel.kind == "curved":
+    if vessel.kind == VesselKind.CURVED:
         return math.sqrt(1.0 + (abs(s.r1 * s.k1) + abs(s.r0 * s.k2)) ** 2)
     return 1.0
 
 
-def clearance_args(world, cap: float = DEFAULT_CAP) -> tuple:
-    """The tuple the clearance kernels take, built once per world.
+def clearance_args(world, cap: float = DEFAULT_CAP) -> ClearanceArrays:
+    """The structure the clearance kernels take, built once per world.
 
     Parameters
     ----------
     world : World
     cap : float
         Bound at which cell distances are capped, a.
-
-    Returns
-    -------
-    tuple
-        ``(vessel_params, wall_lipschitz, cap, centers, axes, scales, bound_radius, grid_lo,
-        inv_bin, dims, bin_start, bin_items)``.
     """
     cells = world.cells
-    vp = world.vessel.kernel_params()
-    lip = wall_lipschitz(world.vessel)
-    bin_size = 4.0
-    if len(cells) == 0:
-        return (vp, lip, float(cap), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
-                np.zeros(0), np.zeros(3), 1.0 / bin_size, np.ones(3, dtype=np.int64),
-                np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64))
-    radius = bounding_radius(cells.scales, inflate=1.0)
-    reach = radius + cap  # a cell matters to every bin it comes within ``cap`` of
-    box_lo = cells.centers - reach[:, None]
-    box_hi = cells.centers + reach[:, None]
-    lo = box_lo.min(axis=0) - 1e-6
-    dims = np.floor((box_hi.max(axis=0) - lo) / bin_size).astype(np.int64) + 1
-    first = np.floor((box_lo - lo) / bin_size).astype(np.int64)
-    last = np.floor((box_hi - lo) / bin_size).astype(np.int64)
-    span = last - first + 1
-    counts = span.prod(axis=1)
-    owner = np.repeat(np.arange(len(cells)), counts)
-    local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    sy, sz = span[owner, 1], span[owner, 2]
-    gi = first[owner, 0] + local // (sy * sz)
-    gj = first[owner, 1] + (local // sz) % sy
-    gk = first[owner, 2] + local % sz
-    bins = (gi * dims[1] + gj) * dims[2] + gk
-    order = np.argsort(bins, kind="stable")
-    n_bins = int(dims.prod())
-    bin_start = np.zeros(n_bins + 1, dtype=np.int64)
-    np.cumsum(np.bincount(bins, minlength=n_bins), out=bin_start[1:])
-    return (
-        vp, lip, float(cap),
-        np.ascontiguousarray(cells.centers, dtype=np.float64),
-        np.ascontiguousarray(cells.axes, dtype=np.float64),
-        np.ascontiguousarray(cells.scales, dtype=np.float64),
-        np.ascontiguousarray(radius, dtype=np.float64),
-        lo.astype(np.float64), 1.0 / bin_size, dims, bin_start,
-        owner[order].astype(np.int64),
+    grid = CellGrid.build(cells, margin=cap)  # a cell matters to every bin within ``cap``
+    return ClearanceArrays(
+        **world.vessel.kernel_params()._asdict(),
+        wall_lipschitz=wall_lipschitz(world.vessel),
+        cap=float(cap),
+        centers=np.ascontiguousarray(cells.centers, dtype=np.float64),
+        axes=np.ascontiguousarray(cells.axes, dtype=np.float64),
+        scales=np.ascontiguousarray(cells.scales, dtype=np.float64),
+        bound_radius=np.ascontiguousarray(grid.bound_radius, dtype=np.float64),
+        **grid.kernel_bins()._asdict(),
     )
 
 
 @njit(cache=True, inline="always")
 def clearance_bound(c, x, y, z):
     """Lower bound on the distance from (x, y, z) to the infeasible set, a; < 0 when infeasible."""
-    vp, lip, best = c[0], c[1], c[2]
-    if int(vp[0]) != kernels.KIND_FREE:
-        ends = min(z - 1.0, vp[2] - 1.0 - z)
-        yc, radius = kernels.section(vp, z)
+    best = c.cap
+    if c.kind != kernels.KIND_FREE:
+        ends = min(z - ROBOT_CLEARANCE, c.length - ROBOT_CLEARANCE - z)
+        yc, radius = kernels.section(c, z)
         dy = y - yc
-        wall = (radius - 1.0 - math.sqrt(x * x + dy * dy)) / lip
+        wall = (radius - ROBOT_CLEARANCE - math.sqrt(x * x + dy * dy)) / c.wall_lipschitz
         best = min(best, ends, wall)
-    centers, axes, scales, bound = c[3], c[4], c[5], c[6]
-    lo, inv_bin, dims, start, items = c[7], c[8], c[9], c[10], c[11]
+    centers, axes, scales, bound = c.centers, c.axes, c.scales, c.bound_radius
     if scales.shape[0] == 0:
         return best
-    i = int(math.floor((x - lo[0]) * inv_bin))
-    j = int(math.floor((y - lo[1]) * inv_bin))
-    k = int(math.floor((z - lo[2]) * inv_bin))
-    if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
+    b = kernels.bin_of(c, x, y, z)
+    if b < 0:
         return best  # no cell comes within ``cap`` of this point
-    b = (i * dims[1] + j) * dims[2] + k
+    start, items = c.bin_start, c.bin_items
     for q in range(start[b], start[b + 1]):
         cc = items[q]
         rx = x - centers[cc, 0]
@@ -146,7 +136,9 @@ def clearance_bound(c, x, y, z):
         h = rx * axes[cc, 0] + ry * axes[cc, 1] + rz * axes[cc, 2]
         rho = math.sqrt(max(d2 - h * h, 0.0))
         s = scales[cc]
-        f = max(rho - 4.0 * s - 1.0, abs(h) - 0.5 * s - 0.2 * rho - 1.0) / 1.2
+        f = max(rho - RADIUS_PER_SCALE * s - ROBOT_CLEARANCE,
+                abs(h) - HALF_THICKNESS_PER_SCALE * s - THICKNESS_SLOPE * rho
+                - ROBOT_CLEARANCE) / COLLISION_LIPSCHITZ
         lb = max(f, sphere)
         if lb < best:
             best = lb
@@ -208,19 +200,10 @@ def clearance_points(c, points):
 
 @njit(cache=True)
 def clearance_points_serial(c, points):
-    """Serial :func:`clearance_points`, for short arrays."""
+    """Plain-loop twin of :func:`clearance_points`, for a few points."""
     out = np.empty(points.shape[0])
     for p in range(points.shape[0]):
         out[p] = clearance_bound(c, points[p, 0], points[p, 1], points[p, 2])
-    return out
-
-
-@njit(cache=True)
-def feasible_serial(w, points):
-    """Serial feasibility of a few robot centres, (P, 3) -> bool (P,)."""
-    out = np.empty(points.shape[0], dtype=np.bool_)
-    for p in range(points.shape[0]):
-        out[p] = kernels.feasible(w, points[p, 0], points[p, 1], points[p, 2])
     return out
 
 
@@ -261,15 +244,13 @@ class Visibility:
     def clearance(self, points: np.ndarray) -> np.ndarray:
         """Clearance bound beyond the robot's 1 a, a; (..., 3) -> (...); < 0 if infeasible."""
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        kernel = clearance_points if len(pts) >= PARALLEL_MIN else clearance_points_serial
-        return kernel(self.cargs, pts).reshape(np.shape(points)[:-1])
+        out = kernels.map_points(clearance_points, clearance_points_serial, len(pts),
+                                 self.cargs, pts)
+        return out.reshape(np.shape(points)[:-1])
 
     def feasible(self, points: np.ndarray) -> np.ndarray:
-        """``World.feasible`` without the parallel launch, for a few points; (..., 3) -> (...)."""
-        pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        if len(pts) >= PARALLEL_MIN:
-            return self.world.feasible(points)
-        return feasible_serial(self.wargs, pts).reshape(np.shape(points)[:-1])
+        """Whether robot centres are feasible (``World.feasible``); (..., 3) -> (...)."""
+        return self.world.feasible(points)
 
     def visible(self, a, b, margin: float = 0.0, slope: float = 0.25) -> bool:
         """Whether the segment a→b (each (3,), a) is feasible and keeps clearance bound

@@ -1,4 +1,4 @@
-"""Eq. 1: an active Brownian robot that steers its propulsion direction (SPEC §1).
+"""Eq. 1: an active Brownian robot that steers its propulsion direction (docs/method.md §1).
 
 Motion model, integrated for ``substeps`` Euler–Maruyama steps of ``dt = control_dt /
 substeps`` per control step, the action ``(w1, w2) ∈ [-1, 1]²`` held throughout:
@@ -81,7 +81,6 @@ def _advance(world, fp, pos, ori, actions, xi, eta, v_sp, w_max, dt, st, sr, col
 
     Robots are independent and their noise is drawn beforehand, so the result does not depend
     on how the loop is split over threads."""
-    vp = world[0]
     n_sub = xi.shape[1]
     for n in prange(pos.shape[0]):
         x, y, z = pos[n, 0], pos[n, 1], pos[n, 2]
@@ -94,7 +93,7 @@ def _advance(world, fp, pos, ori, actions, xi, eta, v_sp, w_max, dt, st, sr, col
         cz = w_max * dt * (w2 * e2z)
         hits = 0
         for s in range(n_sub):
-            ux, uy, uz = flow_at(fp, vp, x, y, z)
+            ux, uy, uz = flow_at(fp, world, x, y, z)
             nx = x + (v_sp * px + ux) * dt + st * xi[n, s, 0]
             ny = y + (v_sp * py + uy) * dt + st * xi[n, s, 1]
             nz = z + (v_sp * pz + uz) * dt + st * xi[n, s, 2]
@@ -137,7 +136,7 @@ class Simulator:
     def flow_velocity(self, points: np.ndarray) -> np.ndarray:
         """u(r) at points (N, 3), a/τ."""
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        return flow_points(self._fp, self.world.kernel_args()[0], pts)
+        return flow_points(self._fp, self.world.kernel_args(), pts)
 
     def draw_noise(self, n_robots: int, rng: RandomSource) -> tuple[np.ndarray, np.ndarray]:
         """Standard normals (ξ, η), each (N, substeps, 3), for one control step.

@@ -1,4 +1,4 @@
-"""Background flow u(r) (SPEC §1).
+"""Background flow u(r) (docs/method.md §1).
 
 - ``none``: u = 0.
 - ``uniform``: a constant vector (the authors' only kind [impl]).
@@ -11,45 +11,65 @@ Speeds are in a/τ.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from planner.config import FlowSpec
-from planner.geometry.kernels import section
+from planner.config import FLOW_KINDS, FlowKind, FlowSpec
+from planner.geometry.kernels import KIND_CURVED, section
 
-FLOW_NONE, FLOW_UNIFORM, FLOW_POISEUILLE = 0, 1, 2
-_CODES = {"none": FLOW_NONE, "uniform": FLOW_UNIFORM, "poiseuille": FLOW_POISEUILLE}
+#: The kernels' integer code of each flow kind: its position in :data:`FLOW_KINDS`.
+FLOW_CODES = {kind: code for code, kind in enumerate(FLOW_KINDS)}
+FLOW_NONE = FLOW_CODES[FlowKind.NONE]
+FLOW_UNIFORM = FLOW_CODES[FlowKind.UNIFORM]
+FLOW_POISEUILLE = FLOW_CODES[FlowKind.POISEUILLE]
 
 
-def flow_params(spec: FlowSpec) -> np.ndarray:
-    """The flow as the array the kernels take: [kind, ux, uy, uz, U]."""
-    return np.array([_CODES[spec.kind], *spec.velocity, spec.max_speed], dtype=np.float64)
+class FlowParams(NamedTuple):
+    """A flow as the kernels read it: its kind code, the uniform velocity and the Poiseuille
+    centreline speed, a/τ (the fields the kind does not use are ignored)."""
+
+    kind: int  # FLOW_NONE, FLOW_UNIFORM or FLOW_POISEUILLE
+    ux: float
+    uy: float
+    uz: float
+    max_speed: float
+
+
+def flow_params(spec: FlowSpec) -> FlowParams:
+    """The flow as the kernels read it."""
+    ux, uy, uz = (float(u) for u in spec.velocity)
+    return FlowParams(FLOW_CODES[spec.kind], ux, uy, uz, float(spec.max_speed))
 
 
 @njit(cache=True, inline="always")
-def flow_at(fp, vp, x, y, z):
-    """Flow velocity (ux, uy, uz) at one point."""
-    kind = int(fp[0])
-    if kind == FLOW_UNIFORM:
-        return fp[1], fp[2], fp[3]
-    if kind == FLOW_POISEUILLE:
-        yc, radius = section(vp, z)
+def flow_at(flow, vessel, x, y, z):
+    """Flow velocity (ux, uy, uz) at one point; ``vessel`` is any struct with the fields of
+    :class:`~planner.geometry.kernels.VesselParams` (a ``WorldArrays``)."""
+    if flow.kind == FLOW_UNIFORM:
+        return flow.ux, flow.uy, flow.uz
+    if flow.kind == FLOW_POISEUILLE:
+        yc, radius = section(vessel, z)
         dy = y - yc
         shape = 1.0 - (x * x + dy * dy) / (radius * radius)
         if shape <= 0.0:
             return 0.0, 0.0, 0.0
         # Axis (0, r1 cos(k1 z), z) has tangent (0, -r1 k1 sin(k1 z), 1); straight: (0, 0, 1).
-        ty = -vp[6] * vp[3] * math.sin(vp[3] * z) if int(vp[0]) == 2 else 0.0
-        scale = fp[4] * shape / math.sqrt(1.0 + ty * ty)
+        if vessel.kind == KIND_CURVED:
+            ty = -vessel.r1 * vessel.k1 * math.sin(vessel.k1 * z)
+        else:
+            ty = 0.0
+        scale = flow.max_speed * shape / math.sqrt(1.0 + ty * ty)
         return 0.0, ty * scale, scale
     return 0.0, 0.0, 0.0
 
 
 @njit(cache=True)
-def flow_points(fp, vp, points):
-    """Flow velocity at many points, (P, 3) -> (P, 3)."""
+def flow_points(flow, vessel, points):
+    """Flow velocity at many points, (P, 3) -> (P, 3), a/τ."""
     out = np.empty_like(points)
     for i in range(points.shape[0]):
-        out[i, 0], out[i, 1], out[i, 2] = flow_at(fp, vp, points[i, 0], points[i, 1], points[i, 2])
+        out[i, 0], out[i, 1], out[i, 2] = flow_at(flow, vessel, points[i, 0], points[i, 1],
+                                                  points[i, 2])
     return out

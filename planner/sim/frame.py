@@ -1,4 +1,4 @@
-"""The robot's local frame (SPEC §1).
+"""The robot's local frame (docs/method.md §1).
 
 From the propulsion direction p (unit):
 

@@ -1,4 +1,4 @@
-"""The local voxel sensor and the goal input (SPEC §3, SI 3.4).
+"""The local voxel sensor and the goal input (docs/method.md §3, SI 3.4).
 
 **Image.** A W × W × W binary image (W = 11) of pixel size U (2.5 a), aligned with the robot's
 local frame. Voxel (i, j, k), with i, j, k ∈ {-(W-1)/2 … (W-1)/2}, is centred at
