@@ -3,7 +3,7 @@
     .venv/bin/python benchmarks/bench_global_storage.py [--scene data/curved.yaml] [--repeats 3]
 
 Both variants run on the same lattice, each in a fresh subprocess (see
-planner/global_planner/benchmark.py: build seconds, one Dijkstra to all nodes with
+planner/global_planner/backend_comparison.py: build seconds, one Dijkstra to all nodes with
 predecessors, peak RSS above the RSS before the graph), alternating, in one invocation.
 """
 
@@ -19,7 +19,8 @@ sys.path.insert(0, str(ROOT))
 
 from planner.config import load_scene  # noqa: E402
 from planner.geometry.world import World  # noqa: E402
-from planner.global_planner.benchmark import compare_backends  # noqa: E402
+from benchmarks.harness import measure_variant  # noqa: E402
+from planner.global_planner.backend_comparison import compare_backends  # noqa: E402
 from planner.global_planner.planner import GlobalPlanner  # noqa: E402
 
 
@@ -32,7 +33,8 @@ def main() -> None:
     planner = GlobalPlanner.build(World.from_scene(spec), 1.0)
     rows = {"scipy": [], "scipy-full": []}
     for _ in range(args.repeats):
-        res = compare_backends(planner, spec.start, spec.target, ("scipy", "scipy-full"))
+        res = compare_backends(planner, spec.start, spec.target, ("scipy", "scipy-full"),
+                               measure=measure_variant)
         for b in res["backends"]:
             rows[b["backend"]].append(b)
     print(f"{args.scene}: {res['nodes']:,} nodes, {res['edges']:,} edges")

@@ -37,22 +37,11 @@ sys.path.insert(0, str(ROOT))
 
 from planner.config import load_scene, parse_scene  # noqa: E402
 from planner.geometry.world import World  # noqa: E402
-from planner.global_planner.benchmark import compare_backends  # noqa: E402
+from benchmarks.harness import measure_variant, reset_peak_or_fail, status_mib  # noqa: E402
+from planner.global_planner.backend_comparison import compare_backends  # noqa: E402
 from planner.global_planner.planner import GlobalPlanner  # noqa: E402
 
 WORST = np.array([1.0, 0.414, 0.319]) / np.linalg.norm([1.0, 0.414, 0.319])
-
-
-def _status_mib(key: str) -> float:
-    for line in open("/proc/self/status"):
-        if line.startswith(key + ":"):
-            return int(line.split()[1]) / 1024.0
-    return float("nan")
-
-
-def _reset_peak() -> None:
-    with open("/proc/self/clear_refs", "w") as fh:
-        fh.write("5")
 
 
 def _warm() -> None:
@@ -76,11 +65,11 @@ def part_a(repeats: int) -> dict:
     world_s = time.perf_counter() - t0
     builds, queries, smooths, guides, peaks = [], [], [], [], []
     for _ in range(repeats):
-        _reset_peak()
-        base = _status_mib("VmRSS")
+        reset_peak_or_fail()
+        base = status_mib("VmRSS")
         planner = GlobalPlanner.build(world, 1.0)
         plan = planner.plan(spec.start, spec.target, guide=True)
-        peaks.append(_status_mib("VmHWM") - base)
+        peaks.append(status_mib("VmHWM") - base)
         builds.append(planner.build_seconds)
         queries.append(plan.query_seconds)
         smooths.append(plan.smooth_seconds)
@@ -130,7 +119,7 @@ def part_b(repeats: int) -> dict:
     runs = []
     for r in range(repeats):
         res = compare_backends(planner, spec.start, spec.target,
-                               ("scipy", "scipy-full", "networkx"))
+                               ("scipy", "scipy-full", "networkx"), measure=measure_variant)
         runs.append({b["backend"]: b for b in res["backends"]})
         print(f"run {r + 1}: nodes {res['nodes']:,} edges {res['edges']:,}")
         for b in res["backends"]:

@@ -1,12 +1,30 @@
-"""Shared fixtures: small scenes that build in milliseconds."""
+"""Shared fixtures (small scenes that build in milliseconds) and the run's Hypothesis folder."""
 
 from __future__ import annotations
+
+import shutil
+import tempfile
 
 import numpy as np
 import pytest
 
 from planner.config import RbcSpec, VesselSpec, parse_scene
 from planner.geometry.world import World
+
+
+def pytest_configure(config):
+    """Hypothesis caches into ./.hypothesis by default, some of it while collecting: point it
+    at a private temporary folder for the run, so tests write nothing into the repository."""
+    from hypothesis.configuration import set_hypothesis_home_dir
+
+    config.hypothesis_home = tempfile.mkdtemp(prefix="microbot-hypothesis-")
+    set_hypothesis_home_dir(config.hypothesis_home)
+
+
+def pytest_unconfigure(config):
+    home = getattr(config, "hypothesis_home", None)
+    if home is not None:
+        shutil.rmtree(home, ignore_errors=True)
 
 
 @pytest.fixture(scope="session")

@@ -115,7 +115,8 @@ CASES = [
 
 @pytest.mark.parametrize("template,words", CASES, ids=[c[0].split(" --")[0] + ":" + c[1]
                                                        for c in CASES])
-def test_bad_input_exits_2(files, template, words, tmp_path):
+def test_bad_input_exits_2(files, template, words, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # `train` defaults to --out runs/train: keep it in tmp_path
     args = template.format(**{k: str(v) for k, v in files.items()}, cell=_cell_centre())
     res = runner.invoke(app, args.split())
     assert res.exit_code == 2, (args, res.output, res.exception)

@@ -99,7 +99,7 @@ def test_sweep_options_reject_bad_combinations(args, message):
 ray = pytest.importorskip("ray", reason="Ray is an optional extra: pip install 'microbot[ray]'")
 
 
-def test_ray_backend_gives_the_serial_json_and_names_failures():
+def test_ray_backend_gives_the_serial_json_and_names_failures(tmp_path_factory):
     import sys
 
     serial = _evaluate()
@@ -107,7 +107,10 @@ def test_ray_backend_gives_the_serial_json_and_names_failures():
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
     # One local cluster for the whole test (starting one costs a minute on a busy machine);
     # the CLI joins it instead of starting its own.
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    # Ray's session files (logs, sockets) go under pytest's base temp, not /tmp/ray; a short
+    # folder name keeps its socket paths under the 107-byte limit of AF_UNIX.
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             _temp_dir=str(tmp_path_factory.mktemp("ray")))
     try:
         assert _evaluate("--backend", "ray", "--workers", "2") == serial
         assert _survey("--backend", "ray") == _survey()

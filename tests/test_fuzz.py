@@ -19,7 +19,9 @@ from cli.main import app
 from planner.config import SceneSpec, parse_scene
 from planner.errors import SceneError
 
-settings.register_profile("fast", max_examples=150, deadline=None,
+# The default profile keeps no example database (conftest.py puts Hypothesis's other files
+# under pytest's temporary folder); the long profile, run by hand, keeps one.
+settings.register_profile("fast", max_examples=150, deadline=None, database=None,
                           suppress_health_check=[HealthCheck.too_slow])
 settings.register_profile("long", max_examples=4000, deadline=None,
                           suppress_health_check=[HealthCheck.too_slow])
@@ -106,11 +108,9 @@ coordinate = mostly(
 
 @settings(max_examples=int(os.environ.get("FUZZ_CLI_EXAMPLES", "40")))
 @given(small_scene, st.integers(-3, 6), coordinate, st.sampled_from(["scene", "simulate"]))
-def test_cli_succeeds_or_exits_2(data, steps, start, command):
-    import tempfile
-    from pathlib import Path
-
-    path = Path(tempfile.mkdtemp(prefix="microbot-fuzz-")) / "scene.yaml"
+def test_cli_succeeds_or_exits_2(tmp_path_factory, data, steps, start, command):
+    # tmp_path_factory, not tmp_path: one folder per example, all under pytest's base temp.
+    path = tmp_path_factory.mktemp("fuzz") / "scene.yaml"
     path.write_text(yaml.safe_dump(data))
     args = [command, "--vessel", str(path), "--json"]
     if command == "simulate":

@@ -69,9 +69,47 @@ def test_benchmark_runs_every_backend_on_the_same_lattice(scene):
                     "peak_memory_mb"):
             assert key in b
         assert b["peak_memory_mb"] > 0
+    # Same lattice: every backend reports its size and the plain query's lattice length.
+    plain = json.loads(run("--vessel", scene(CROWDED), "--json").stdout)
+    for b in r["backends"]:
+        assert (b["nodes"], b["edges"]) == (r["nodes"], r["edges"]) == (plain["nodes"],
+                                                                         plain["edges"])
+        assert b["lattice_length"] == pytest.approx(plain["lattice_length"], rel=1e-12)
+        assert b["path_nodes"] >= 2
     lengths = [b["lattice_length"] for b in r["backends"]]
-    assert lengths[0] == pytest.approx(lengths[1], rel=1e-9)
-    assert r["lengths_agree"] is True
+    assert r["length_spread"] == max(lengths) - min(lengths) <= 1e-9 * max(lengths)
+
+
+def _fake_measure(lengths: dict):
+    """A stand-in for the subprocess: each backend reports the given lattice length."""
+    def measure(npz_path, backend, memory_budget):
+        return {"backend": backend, "lattice_length": lengths[backend], "build_seconds": 0.0,
+                "query_seconds": 0.0, "peak_memory_mb": 0.0, "memory_method": "VmHWM"}
+    return measure
+
+
+def test_benchmark_refuses_backends_that_disagree():
+    from planner.config import parse_scene
+    from planner.errors import PlanningError
+    from planner.geometry.world import World
+    from planner.global_planner.backend_comparison import AGREEMENT_TOLERANCE, compare_backends
+    from planner.global_planner.planner import GlobalPlanner
+
+    spec = parse_scene(CROWDED)
+    planner = GlobalPlanner.build(World.from_scene(spec), 1.0)
+    length = 60.0
+    within = length * (1 + AGREEMENT_TOLERANCE / 2)
+    ok = compare_backends(planner, spec.start, spec.target, ("scipy", "networkx"),
+                          measure=_fake_measure({"scipy": length, "networkx": within}))
+    assert ok["lengths_agree"] is True and ok["length_spread"] == within - length
+    beyond = length * (1 + 10 * AGREEMENT_TOLERANCE)
+    with pytest.raises(PlanningError, match="backends disagree on the lattice length: "
+                                            "scipy 60.0, networkx"):
+        compare_backends(planner, spec.start, spec.target, ("scipy", "networkx"),
+                         measure=_fake_measure({"scipy": length, "networkx": beyond}))
+    with pytest.raises(PlanningError, match="cannot be reached"):
+        compare_backends(planner, spec.start, spec.target, ("scipy",),
+                         measure=_fake_measure({"scipy": float("inf")}))
 
 
 def test_pairs_writes_csv_and_json(scene, tmp_path):

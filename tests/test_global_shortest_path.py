@@ -85,11 +85,11 @@ def test_unreachable_node_and_bad_backend_raise():
     with pytest.raises(PlanningError, match="backend"):
         distance_field(lat, 0, "igraph")
     # Two separate blobs: a lattice over a mask with a gap.
-    from planner.global_planner.lattice import _assemble
+    from planner.global_planner.lattice import assemble_lattice
 
     mask = np.zeros((5, 1, 1), dtype=bool)
     mask[[0, 1, 3, 4]] = True
-    split = _assemble(mask, np.zeros(3), 1.0, upper=False)
+    split = assemble_lattice(mask, np.zeros(3), 1.0, upper=False)
     f = distance_field(split, 0)
     assert not f.reachable(3)
     with pytest.raises(PlanningError, match="not connected"):

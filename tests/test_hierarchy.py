@@ -1,5 +1,7 @@
-"""The hierarchical loop end to end through `microbot plan`: the greedy controller reaches the
-far end of empty vessels, and its proxy targets advance along the path."""
+"""The hierarchical loop: end to end through `microbot plan` the greedy controller reaches the
+far end of empty vessels with proxy targets advancing along the path; and the re-plan path —
+a robot that stalls or strays gets a fresh guide from where it is and still arrives, and a
+re-plan that fails keeps the old guide."""
 
 from __future__ import annotations
 
@@ -54,3 +56,87 @@ def test_greedy_reaches_the_far_end_with_advancing_proxies(tmp_path, scene, prox
         segments = robot[:, None] + s * (targets - robot)[:, None]  # robot → proxy, (T, 41, 3)
         seen = world.feasible(segments.reshape(-1, 3)).reshape(len(rows), -1)
         assert seen[1:].all()  # every proxy handed over lay in a straight line of sight
+
+
+EMPTY = {"vessel": {"kind": "straight", "radius": 10, "length": 80}}
+
+
+@pytest.fixture(scope="module")
+def empty_vessel():
+    from planner.config import parse_scene
+
+    spec = parse_scene(EMPTY)
+    return spec, World.from_scene(spec)
+
+
+def test_a_stalled_robot_replans_and_still_arrives(empty_vessel):
+    """The stall trigger: a robot moves at most v_sp·Δt = 2 a per step, so with stall_advance
+    11 a it gains less than that in any 5 steps and the loop re-plans every 5 steps."""
+    from planner.hierarchy import LoopConfig, run_hierarchical
+
+    spec, world = empty_vessel
+    loop = LoopConfig(max_steps=300, stall_steps=5, stall_advance=11.0)
+    assert spec.robot.v_sp * spec.robot.control_dt * loop.stall_steps < loop.stall_advance
+    result = run_hierarchical(world, spec, "greedy", seed=1, loop=loop)
+    assert result.reached and result.final_distance <= loop.success_radius
+    assert result.replans > 0
+    replanned = np.flatnonzero(result.record.replans)
+    assert len(replanned) == result.replans
+    assert np.array_equal(replanned, np.arange(1, len(replanned) + 1) * loop.stall_steps)
+    # The default triggers never fire in an empty straight vessel.
+    calm = run_hierarchical(world, spec, "greedy", seed=1, loop=LoopConfig(max_steps=300))
+    assert calm.reached and calm.replans == 0 and not any(calm.record.replans)
+
+
+def test_a_robot_off_its_guide_replans_from_where_it_is(empty_vessel):
+    """The stray trigger: a robot 12 a from its guide (stray_distance 6 a) re-plans on the
+    first step, and the new guide starts at the robot."""
+    from planner.global_planner.planner import GlobalPlanner
+    from planner.hierarchy import Flight, LoopConfig
+
+    spec, world = empty_vessel
+    loop = LoopConfig()
+    planner = GlobalPlanner.build(world, loop.spacing, endpoints=(spec.start, spec.target))
+    plan = planner.plan((6.0, 0.0, 5.0), spec.target, guide=True)
+    waypoints = loop.proxies(world, plan)
+    start = np.array([-6.0, 0.0, 5.0])
+    waypoints.update(start)
+    assert waypoints.distance_to_path > loop.stray_distance
+    asked = []
+
+    def replan(position):
+        asked.append((position.copy(), plan.replan(position)))
+        return asked[-1][1]
+
+    flight = Flight(world, spec, start, "greedy", seed=3, loop=loop)
+    arrived = flight.follow(waypoints, spec.target, replan, loop.success_radius, 300)
+    assert arrived is not None and flight.distance(spec.target) <= loop.success_radius
+    assert flight.replans == len(asked) >= 1 and flight.record.replans[1]  # row 1: step 1
+    position, guide = asked[0]
+    assert np.allclose(position, flight.record.position[1])  # asked from where the robot was
+    assert np.allclose(guide[0], position) and np.allclose(guide[-1], spec.target)
+    assert waypoints.replans == flight.replans
+
+
+def test_a_replan_that_fails_keeps_the_old_guide(empty_vessel):
+    from planner.errors import PlanningError
+    from planner.global_planner.planner import GlobalPlanner
+    from planner.hierarchy import Flight, LoopConfig
+
+    spec, world = empty_vessel
+    loop = LoopConfig(stall_steps=5, stall_advance=11.0)  # asks for a re-plan every 5 steps
+    plan = GlobalPlanner.build(world, 1.0, endpoints=(spec.start, spec.target)).plan(
+        spec.start, spec.target, guide=True)
+    asked = []
+
+    def refuse(position):
+        asked.append(position)
+        raise PlanningError("no lattice node lies within 3 a")
+
+    waypoints = loop.proxies(world, plan)
+    guide = waypoints.path.copy()
+    flight = Flight(world, spec, plan.start_snap.point, "greedy", seed=1, loop=loop)
+    arrived = flight.follow(waypoints, spec.target, refuse, loop.success_radius, 300)
+    assert arrived is not None and asked  # asked, refused, and the robot flew on
+    assert flight.replans == 0 and not any(flight.record.replans)
+    assert np.array_equal(waypoints.path, guide)

@@ -24,7 +24,7 @@ def scene(
     Lengths are in a (the robot radius, 0.5 µm), volumes in a³. The cells follow the file's
     rbc block (fraction, scale range, seed), so the same file always gives the same cells.
     """
-    from planner.geometry.mesh import EXPORT_FORMATS, export_meshes, world_parts
+    from planner.io.scene_export import EXPORT_FORMATS, export_meshes, world_parts
 
     if export is not None and export.suffix.lower() not in EXPORT_FORMATS:
         raise_format(export)

@@ -104,7 +104,7 @@ def shortest_path(
     endpoints = np.array([spec.start, spec.target], dtype=float)
 
     if benchmark:
-        from planner.global_planner.benchmark import compare_backends
+        from planner.global_planner.backend_comparison import compare_backends
 
         planner = GlobalPlanner.build(world, spacing, endpoints=endpoints)
         result = compare_backends(planner, spec.start, spec.target, BACKENDS)

@@ -1,20 +1,31 @@
-"""Triangle meshes of a world for export and pictures: the vessel wall and exact-shape cells."""
+"""Triangle meshes of a world's geometry: the vessel wall as a tube, and thin tubes along
+polylines (paths, trajectories). The cells' exact-shape meshes are
+:func:`planner.geometry.rbc.cells_mesh`; writing any of them to a file is
+:mod:`planner.io.scene_export`. Lengths in a (the robot radius)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 
-from planner.errors import MicrobotError
-from planner.geometry.rbc import cells_mesh
 from planner.geometry.vessel import Vessel
-
-EXPORT_FORMATS = (".glb", ".stl", ".ply")
 
 
 def vessel_mesh(vessel: Vessel, n_theta: int = 48, dz: float = 2.0):
-    """The vessel wall as an open tube: circles of radius R_c(z) about the axis in each z-slice."""
+    """The vessel wall as an open tube: circles of radius R_c(z) about the axis in each z-slice.
+
+    Parameters
+    ----------
+    vessel : Vessel
+    n_theta : int
+        Vertices per circle.
+    dz : float
+        Largest spacing of the circles along z, a.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        ``n_z * n_theta`` vertices (a); empty for free space.
+    """
     import trimesh
 
     if vessel.is_free:
@@ -36,7 +47,22 @@ def vessel_mesh(vessel: Vessel, n_theta: int = 48, dz: float = 2.0):
 
 
 def polyline_mesh(points: np.ndarray, radius: float = 0.4, sides: int = 8):
-    """A thin tube along a polyline (for paths and trajectories in 3D viewers)."""
+    """A thin tube along a polyline (for paths and trajectories in 3D viewers).
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 3)
+        The polyline, a; repeated points are dropped.
+    radius : float
+        Tube radius, a.
+    sides : int
+        Vertices per ring.
+
+    Returns
+    -------
+    trimesh.Trimesh
+        Empty when fewer than two distinct points remain.
+    """
     import trimesh
 
     points = np.asarray(points, dtype=float)
@@ -63,52 +89,3 @@ def polyline_mesh(points: np.ndarray, radius: float = 0.4, sides: int = 8):
     faces = np.concatenate([np.stack([a, b, a + sides], -1),
                             np.stack([b, b + sides, a + sides], -1)]).reshape(-1, 3)
     return trimesh.Trimesh(vertices=verts, faces=faces, process=False)
-
-
-def _colored(mesh, rgba):
-    mesh.visual.face_colors = np.tile(np.asarray(rgba, dtype=np.uint8), (len(mesh.faces), 1))
-    return mesh
-
-
-def export_meshes(parts: dict, path: str | Path) -> None:
-    """Write named meshes to .glb (one node per part), .stl or .ply (merged), atomically.
-
-    ``parts`` maps a name to ``(mesh, rgba)``; empty meshes are skipped.
-    """
-    import trimesh
-
-    from planner.util.atomic import atomic_path
-
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in EXPORT_FORMATS:
-        raise MicrobotError(
-            f"--export {path}: unknown format {suffix or '(none)'}; use .glb, .stl or .ply"
-        )
-    meshes = {k: _colored(m.copy(), c) for k, (m, c) in parts.items() if len(m.faces)}
-    if not meshes:
-        raise MicrobotError(f"--export {path}: nothing to export (free space without cells)")
-    with atomic_path(path) as tmp:
-        if suffix == ".glb":
-            scene = trimesh.Scene()
-            for name, mesh in meshes.items():
-                scene.add_geometry(mesh, node_name=name, geom_name=name)
-            data = scene.export(file_type="glb")
-        else:
-            merged = trimesh.util.concatenate(list(meshes.values()))
-            data = merged.export(file_type=suffix.lstrip("."))
-        tmp.write_bytes(data if isinstance(data, bytes) else data.encode())
-
-
-VESSEL_RGBA = (200, 60, 60, 70)
-CELL_RGBA = (180, 20, 30, 255)
-PATH_RGBA = (30, 120, 220, 255)
-TRAJECTORY_RGBA = (250, 180, 20, 255)
-
-
-def world_parts(world) -> dict:
-    """The vessel wall and the cells of a world, ready for :func:`export_meshes`."""
-    return {
-        "vessel": (vessel_mesh(world.vessel), VESSEL_RGBA),
-        "cells": (cells_mesh(world.cells), CELL_RGBA),
-    }

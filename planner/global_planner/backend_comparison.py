@@ -1,18 +1,23 @@
-"""Backends side by side on one lattice: build time, query time and peak memory.
+"""Dijkstra backends side by side on one lattice: build time, query time and peak memory
+(what ``microbot shortest-path --benchmark`` reports).
 
-:func:`compare_backends` runs each backend in a fresh Python subprocess on exactly the same
-lattice (the parent's feasibility mask, passed in a temporary ``.npz``), one after the other,
-so that neither inherits the other's heap. Each child
+:func:`compare_backends` measures each backend in a fresh Python subprocess on exactly the
+same lattice (the parent's feasibility mask, passed in a temporary ``.npz``), one after the
+other, so that neither inherits the other's heap. Each child (:func:`measure_here`)
 
-1. loads the mask, then resets the kernel's peak-RSS counter (``VmHWM``, by writing ``5`` to
-   ``/proc/self/clear_refs``) and notes its RSS;
+1. loads the mask, then resets the kernel's peak-RSS counter (:mod:`planner.util.peak_memory`)
+   and notes its RSS;
 2. builds its graph (scipy: the CSR matrix; networkx: the CSR's edges into a ``networkx.Graph``)
    — ``build_seconds``;
 3. runs one Dijkstra from the start node to every node with predecessors and extracts the path
    to the target — ``query_seconds``;
 4. reports ``peak_memory_mb`` = VmHWM − the RSS noted in 1 (MiB): the memory the graph and the
-   query took. Where ``clear_refs`` cannot be written it falls back to ``ru_maxrss`` minus the
+   query took. Where the counter cannot be reset it falls back to ``ru_maxrss`` minus the
    same baseline (an over-estimate if loading peaked higher) and says so.
+
+Repeats, medians and other storage layouts are the benchmarks' business
+(``benchmarks/bench_shortest_path.py``, ``benchmarks/bench_global_storage.py``), which reuse
+:func:`measure_backend` through the ``measure`` argument of :func:`compare_backends`.
 
 Lengths in a, times in s of wall time.
 """
@@ -26,84 +31,78 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 
 from planner.errors import PlanningError
+from planner.util.peak_memory import peak_kib, reset_peak, status_kib
 
 #: Relative difference in lattice length above which backends are said to disagree.
 AGREEMENT_TOLERANCE = 1e-9
 
 MEMORY_METHOD = ("peak RSS (VmHWM, reset via /proc/self/clear_refs) of a fresh subprocess "
                  "per backend, minus its RSS before building the graph")
+FALLBACK_MEMORY_METHOD = ("ru_maxrss of a fresh subprocess per backend minus its RSS before "
+                          "the graph (VmHWM reset unavailable)")
 
 
-def _status_kib(key: str) -> Optional[int]:
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith(key + ":"):
-                    return int(line.split()[1])
-    except OSError:
-        return None
-    return None
+def measure_here(npz_path: str, backend: str, memory_budget: Optional[int],
+                 full_storage: bool = False) -> dict:
+    """Build and query one backend in this process (the body of the subprocess).
 
+    Parameters
+    ----------
+    npz_path : str
+        Written by :func:`compare_backends`: ``mask`` (bool, shape (nx, ny, nz)), ``lo``
+        (shape (3,), a), ``spacing`` (a), ``source`` and ``target`` (node indices).
+    backend : {'scipy', 'networkx'}
+    memory_budget : int or None
+        Bytes networkx may take before it refuses.
+    full_storage : bool
+        Store both edge directions and search directed (default: the upper triangle,
+        undirected, as the planner does).
 
-def _reset_peak() -> bool:
-    try:
-        with open("/proc/self/clear_refs", "w") as fh:
-            fh.write("5")
-        return True
-    except OSError:
-        return False
-
-
-def _child(npz_path: str, backend: str, memory_budget: Optional[int]) -> dict:
-    import resource
-
+    Returns
+    -------
+    dict
+        ``backend, lattice_length, build_seconds, query_seconds, peak_memory_mb, nodes, edges,
+        path_nodes, memory_method`` (``'VmHWM'`` or ``'ru_maxrss'``).
+    """
     from planner.global_planner.lattice import assemble_lattice
-    from planner.global_planner.shortest_path import distance_field, networkx_graph
+    from planner.global_planner.shortest_path import (distance_field, networkx_graph,
+                                                      walk_predecessors)
 
     # Imports are not the backends' work: load them before any timer starts.
     import networkx  # noqa: F401
     import scipy.sparse.csgraph  # noqa: F401
-
-    from planner.global_planner.shortest_path import walk_predecessors
 
     walk_predecessors(np.array([-1], dtype=np.int32), 0)  # loads the compiled path walk from numba's cache
 
     data = np.load(npz_path)
     mask, lo, spacing = data["mask"], data["lo"], float(data["spacing"])
     source, target = int(data["source"]), int(data["target"])
-    reset = _reset_peak()
-    base_kib = _status_kib("VmRSS") or 0
+    reset = reset_peak()
+    base_kib = status_kib("VmRSS") or 0
 
-    # "scipy-full" (benchmarks only): both edge directions stored, searched directed.
-    upper = backend != "scipy-full"
-    algorithm = "scipy" if backend == "scipy-full" else backend
     t0 = time.perf_counter()
-    lattice = assemble_lattice(mask, lo, spacing, upper=upper)
+    lattice = assemble_lattice(mask, lo, spacing, upper=not full_storage)
     del mask, data
     graph = networkx_graph(lattice, memory_budget) if backend == "networkx" else None
     build = time.perf_counter() - t0
 
     t1 = time.perf_counter()
-    field = distance_field(lattice, source, algorithm, nx_graph=graph)
+    field = distance_field(lattice, source, backend, nx_graph=graph)
     length = field.distance(target)
     path = field.path_from_source(target) if np.isfinite(length) else np.zeros(0)
     query = time.perf_counter() - t1
 
-    if reset:
-        peak_kib = _status_kib("VmHWM") or 0
-    else:
-        peak_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return {
         "backend": backend,
         "lattice_length": float(length),
         "build_seconds": build,
         "query_seconds": query,
-        "peak_memory_mb": max(peak_kib - base_kib, 0) / 1024.0,
+        "peak_memory_mb": max(peak_kib(reset) - base_kib, 0) / 1024.0,
         "nodes": lattice.nodes,
         "edges": lattice.edges,
         "path_nodes": int(len(path)),
@@ -111,11 +110,12 @@ def _child(npz_path: str, backend: str, memory_budget: Optional[int]) -> dict:
     }
 
 
-def run_child(npz_path: str, backend: str, memory_budget: Optional[int] = None,
-              timeout: Optional[float] = None) -> dict:
-    """Measure one backend in a fresh subprocess (see the module docstring)."""
-    cmd = [sys.executable, "-m", "planner.global_planner.benchmark", npz_path, backend,
-           str(memory_budget or 0)]
+def measure_backend(npz_path: str, backend: str, memory_budget: Optional[int] = None,
+                    timeout: Optional[float] = None, full_storage: bool = False) -> dict:
+    """:func:`measure_here` in a fresh subprocess; its dict, or PlanningError if it failed."""
+    cmd = [sys.executable, "-m", __name__, npz_path, backend, str(memory_budget or 0)]
+    if full_storage:
+        cmd.append("full")
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[2])
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -131,7 +131,8 @@ def run_child(npz_path: str, backend: str, memory_budget: Optional[int] = None,
 
 
 def compare_backends(planner, start, target, backends: Sequence[str] = ("scipy", "networkx"),
-                     memory_budget: Optional[int] = None) -> dict:
+                     memory_budget: Optional[int] = None,
+                     measure: Callable[[str, str, Optional[int]], dict] = measure_backend) -> dict:
     """Run every backend on the planner's lattice between the snapped start and target.
 
     Parameters
@@ -141,21 +142,28 @@ def compare_backends(planner, start, target, backends: Sequence[str] = ("scipy",
     start, target : array_like, shape (3,)
         a.
     backends : sequence of str
-        'scipy', 'networkx', and (benchmarks only) 'scipy-full': both edge directions stored.
+        Names handed to ``measure``; :func:`measure_backend` knows 'scipy' and 'networkx'.
     memory_budget : int, optional
         Bytes a backend may take (networkx refuses beyond it); default 80 % of MemAvailable.
+    measure : callable
+        ``measure(npz_path, backend, memory_budget) -> dict`` with at least ``backend``,
+        ``lattice_length`` and ``memory_method``; the benchmarks pass their own to add
+        storage variants.
 
     Returns
     -------
     dict
         ``{"backends": [{"backend", "lattice_length", "build_seconds", "query_seconds",
-        "peak_memory_mb", ...}], "nodes", "edges", "lengths_agree", "memory_method"}``.
+        "peak_memory_mb", ...}], "nodes", "edges", "spacing", "lengths_agree",
+        "length_spread", "memory_method"}``; ``lengths_agree`` is always True (disagreement
+        raises).
 
     Raises
     ------
     PlanningError
         Bad endpoints, a backend that refuses (memory) or fails, unreachable target, or
-        backends that disagree on the length.
+        backends whose lattice lengths differ by more than :data:`AGREEMENT_TOLERANCE`
+        (relative).
     """
     t_snap = planner.snap(target, "target")
     s_snap = planner.snap(start, "start")
@@ -166,7 +174,7 @@ def compare_backends(planner, start, target, backends: Sequence[str] = ("scipy",
         np.savez(npz, mask=lattice.index >= 0, lo=lattice.lo, spacing=lattice.spacing,
                  source=s_snap.node, target=t_snap.node)
         for backend in backends:
-            results.append(run_child(npz, backend, memory_budget))
+            results.append(measure(npz, backend, memory_budget))
     lengths = np.array([r["lattice_length"] for r in results])
     if not np.all(np.isfinite(lengths)):
         raise PlanningError(f"target {tuple(np.round(t_snap.point, 6))} cannot be reached from "
@@ -183,16 +191,16 @@ def compare_backends(planner, start, target, backends: Sequence[str] = ("scipy",
         "spacing": lattice.spacing,
         "lengths_agree": True,
         "length_spread": spread,
-        "memory_method": MEMORY_METHOD if methods == {"VmHWM"} else
-        "ru_maxrss of a fresh subprocess per backend minus its RSS before the graph "
-        "(VmHWM reset unavailable)",
+        "memory_method": MEMORY_METHOD if methods == {"VmHWM"} else FALLBACK_MEMORY_METHOD,
     }
 
 
-def _main(argv: Sequence[str]) -> int:
+def main(argv: Sequence[str]) -> int:
+    """The subprocess: ``NPZ BACKEND BUDGET_BYTES [full]``; prints one JSON line."""
     npz_path, backend, budget = argv[0], argv[1], int(argv[2])
+    full_storage = len(argv) > 3 and argv[3] == "full"
     try:
-        result = _child(npz_path, backend, budget or None)
+        result = measure_here(npz_path, backend, budget or None, full_storage)
     except PlanningError as exc:
         result = {"error": str(exc)}
     except MemoryError:
@@ -201,5 +209,5 @@ def _main(argv: Sequence[str]) -> int:
     return 0
 
 
-if __name__ == "__main__":  # pragma: no cover - run by run_child
-    sys.exit(_main(sys.argv[1:]))
+if __name__ == "__main__":  # pragma: no cover - run by measure_backend
+    sys.exit(main(sys.argv[1:]))
