@@ -5,7 +5,8 @@ bound and their ratio, for the tour and the helix, over a few seeds.
 
 Each vessel's world and lattice are built once and shared by its runs (the same figures as
 ``microbot survey --vessel FILE --seed N --pattern P --json``, which builds them itself).
-Prints a markdown table; wall times are of this busy 2-core machine.
+Prints a markdown table; "tour plan" is the waypoints, distance matrix and legs
+(``SurveyResult.seconds['tour']``); wall times are of this busy 2-core machine.
 """
 
 from __future__ import annotations
@@ -30,8 +31,9 @@ def main() -> None:
     ap.add_argument("--patterns", nargs="+", default=["tour", "helix"])
     args = ap.parse_args()
     print("| vessel | pattern | seed | waypoints (visited) | coverage | time (τ) | "
-          "lower bound (τ) | time / bound | 95 % seen at (τ) | collisions/step | wall (s) |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "lower bound (τ) | time / bound | 95 % seen at (τ) | collisions/step | tour plan (s) | "
+          "wall (s) |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for path in VESSELS:
         spec = load_scene(path)
         world = World.from_scene(spec)
@@ -50,9 +52,10 @@ def main() -> None:
                       f"({r.visited}) | {100 * r.coverage:.2f} % | {r.time:.2f} | "
                       f"{r.lower_bound_time:.2f} | {r.time_ratio:.3f} | "
                       f"{t95 if t95 is None else format(t95, '.2f')} | "
-                      f"{r.collisions / max(r.steps, 1):.2f} | {wall:.1f} |", flush=True)
+                      f"{r.collisions / max(r.steps, 1):.2f} | {r.seconds['tour']:.1f} | "
+                      f"{wall:.1f} |", flush=True)
             print(f"| {path.split('/')[-1]} | {pattern} | mean | | {100 * np.mean(covs):.2f} % "
-                  f"| | | {np.mean(ratios):.3f} (max {np.max(ratios):.3f}) | | | |", flush=True)
+                  f"| | | {np.mean(ratios):.3f} (max {np.max(ratios):.3f}) | | | | |", flush=True)
 
 
 if __name__ == "__main__":

@@ -17,7 +17,9 @@ from planner.geometry.world import World
 from planner.global_planner.planner import GlobalPlanner
 from planner.global_planner.waypoints import ProxyWaypoints
 from planner.sim.frame import local_frame
-from planner.survey import (SurveyConfig, grid_waypoints, order_tour, run_survey,
+from planner.hierarchy import LoopConfig
+from planner.survey import (SurveyConfig, SurveyError, build_legs, cell_grid, component_mask,
+                            grid_waypoints, order_tour, place_stops, plan_order, run_survey,
                             sensor_coverage)
 
 runner = CliRunner()
@@ -65,18 +67,82 @@ def test_tour_visits_every_waypoint_it_chose(empty_survey):
     assert np.allclose(r.tour_path[-1], r.waypoints[-1])
 
 
-def test_waypoints_cover_the_component_and_lie_on_it(empty_survey):
+@pytest.mark.parametrize("s", [27.5, 12.0])  # 12 a: slivers at the round wall get dropped
+def test_waypoints_keep_the_grid_promise(empty_survey, s):
+    # grid_waypoints: the fewest cells of side <= s tile the box; one waypoint per kept cell,
+    # its node nearest the cell's centroid; every node shares its cell with a waypoint (then
+    # within one side of it along each axis) or lies within the cover radius of one.
     _, world, planner, _ = empty_survey
     lat = planner.lattice
-    members = np.ones(lat.nodes, dtype=bool)
-    s = 27.5
-    wp = grid_waypoints(lat, members, s, 13.75 - 3.0)
+    cover = 13.75 - 3.0
+    wp = grid_waypoints(lat, np.ones(lat.nodes, dtype=bool), s, cover)
     pos = lat.positions(wp)
     assert world.feasible(pos).all()
-    # Every node lies within half a cell (per axis) of some waypoint's cell box.
     nodes = lat.positions(np.arange(lat.nodes))
-    near = np.min(np.abs(nodes[:, None, :] - pos[None]).max(axis=2), axis=1)
-    assert near.max() <= s  # a cell's waypoint sits inside it: within one side of any node
+    lo, hi = nodes.min(axis=0), nodes.max(axis=0)
+    n = cell_grid(hi - lo, s)
+    side = (hi - lo) / n
+    assert np.all(side <= s) and np.all((n == 1) | ((hi - lo) / np.maximum(n - 1, 1) > s))
+
+    def cell_of(p):
+        ijk = np.minimum(np.floor((p - lo) / side).astype(np.int64), n - 1)
+        return np.ravel_multi_index(ijk.T, tuple(n))
+
+    node_cell, wp_cell = cell_of(nodes), cell_of(pos)
+    assert len(set(wp_cell)) == len(wp)
+    for c, w in zip(wp_cell, pos):
+        inside = nodes[node_cell == c]
+        centroid = inside.mean(axis=0)
+        assert np.linalg.norm(w - centroid) == pytest.approx(
+            np.linalg.norm(inside - centroid, axis=1).min())
+    owner = {c: k for k, c in enumerate(wp_cell)}
+    kept = np.isin(node_cell, wp_cell)
+    mine = pos[[owner[c] for c in node_cell[kept]]]
+    assert np.all(np.abs(nodes[kept] - mine) <= side + 1e-9)
+    rest = nodes[~kept]
+    if s == 12.0:
+        assert len(np.unique(node_cell)) > len(wp) and len(rest)  # the drop rule did act
+    d = np.linalg.norm(rest[:, None, :] - pos[None], axis=-1).min(axis=1) if len(rest) else []
+    assert np.all(np.asarray(d) <= cover)
+
+
+def test_only_the_tours_legs_are_walked(empty_survey, monkeypatch):
+    import planner.global_planner.shortest_path as shortest_path
+
+    spec, world, planner, _ = empty_survey
+    lat, cfg = planner.lattice, SurveyConfig()
+    start = planner.snap(spec.start, "start")
+    stops = place_stops(lat, component_mask(lat, start.node), start.node, cfg, world.vessel)
+    walked = []
+    walk = shortest_path.walk_predecessors
+    monkeypatch.setattr(shortest_path, "walk_predecessors",
+                        lambda pred, node: walked.append(int(node)) or walk(pred, node))
+    order, searched = plan_order(lat, stops, "tour", cfg.search_limit)
+    assert walked == [] and len(stops) >= 5  # the distance matrix walks no path
+    legs = build_legs(planner, stops, order, searched, cfg.search_limit, cfg.loop.lookahead,
+                      start)
+    assert walked == stops[order[1:]].tolist()  # one walk per leg, K - 1 of the K (K - 1) pairs
+    assert legs.nodes.tolist() == walked
+    for a, b, path in zip(stops[order[:-1]], stops[order[1:]], legs.lattice_paths):
+        assert path[0] == a and path[-1] == b
+    # Each leg is the shortest path the matrix measured.
+    measured = searched[order[:-1], order[1:]]
+    assert np.all(np.isfinite(measured))
+    assert np.allclose(legs.lattice_lengths, measured)
+    # Smoothing only shortens a leg (the first may begin off the lattice, at the start).
+    assert np.all(legs.lengths[1:] <= measured[1:] + 1e-9)
+    assert legs.lengths[0] <= measured[0] + start.distance + 1e-9
+
+
+def test_the_survey_flies_the_loops_knobs_with_its_own_budget_and_radius():
+    cfg = SurveyConfig(max_steps=77, visit_radius=4.0,
+                       loop=LoopConfig(lookahead=9.0, stall_steps=5, stray_distance=7.0))
+    loop = cfg.flight_loop()
+    assert (loop.max_steps, loop.success_radius) == (77, 4.0)
+    assert (loop.lookahead, loop.stall_steps, loop.stray_distance) == (9.0, 5, 7.0)
+    assert SurveyConfig().flight_loop().lookahead == LoopConfig().lookahead
+    with pytest.raises(SurveyError, match="lookahead"):
+        SurveyConfig(loop=LoopConfig(lookahead=0.0)).validate()
 
 
 def test_order_tour_finds_the_short_way_along_a_line():
@@ -171,7 +237,7 @@ def test_proxy_keeps_line_of_sight_around_an_obstacle():
 
     r = np.zeros(3)
     plain = ProxyWaypoints(path, 12.0)
-    assert np.allclose(plain.update(r), [9, 8, 0])  # SPEC §6: first point >= ℓ away
+    assert np.allclose(plain.update(r), [9, 8, 0])  # docs/method.md §6: first point >= ℓ away
     sighted = ProxyWaypoints(path, 12.0, clear=clear)
     assert np.allclose(sighted.update(r), [5, 8, 0])  # farthest one in a straight line
     assert sighted.proxy_index == plain.proxy_index  # the ℓ-proxy itself still advances

@@ -57,6 +57,7 @@ def survey(
     v_sp, the time a robot that never turns, bumps or drifts would need. Lengths in a, times
     in τ.
     """
+    from planner.hierarchy import LoopConfig
     from planner.survey import PATTERNS, SurveyConfig, SurveyError, run_survey
 
     if pattern not in PATTERNS:
@@ -76,7 +77,7 @@ def survey(
     check_writable_dir(out_dir)
     config = SurveyConfig(pattern=pattern, max_steps=max_steps,
                           waypoint_spacing=waypoint_spacing, visit_radius=visit_radius,
-                          lookahead=lookahead, spacing=spacing)
+                          loop=LoopConfig(lookahead=lookahead, spacing=spacing))
     try:
         config.validate()
     except SurveyError as exc:  # name the option as the user typed it

@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 
@@ -17,15 +18,26 @@ TRAJECTORY_COLUMNS = ["step", "t", "x", "y", "z", "px", "py", "pz", "w1", "w2", 
 PATH_COLUMNS = ["kind", "index", "x", "y", "z"]
 
 
-def write_trajectory(path: Path, record) -> None:
+def write_trajectory(path: Path, record, extra: Optional[dict[str, np.ndarray]] = None) -> None:
+    """One row per record row (row 0 the start): :data:`TRAJECTORY_COLUMNS`, then ``extra``.
+
+    Parameters
+    ----------
+    path : Path
+    record : RunRecord
+    extra : dict, optional
+        More columns, name → values, shape (rows,), written after the run's own (integer
+        arrays as integers).
+    """
     r = record.arrays()
+    extra = extra or {}
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(TRAJECTORY_COLUMNS)
+        w.writerow(TRAJECTORY_COLUMNS + list(extra))
         for k in range(len(r["t"])):
             w.writerow([k, r["t"][k], *r["position"][k], *r["orientation"][k], *r["action"][k],
                         *r["proxy"][k], r["distance"][k], r["collisions"][k],
-                        int(r["replans"][k])])
+                        int(r["replans"][k]), *(values[k] for values in extra.values())])
 
 
 def write_paths(path: Path, plan) -> None:
@@ -40,14 +52,37 @@ def write_paths(path: Path, plan) -> None:
                 w.writerow([kind, i, *p])
 
 
-def write_glb(path: Path, world, plan, trajectory: np.ndarray) -> None:
-    from planner.geometry.mesh import (PATH_RGBA, TRAJECTORY_RGBA, export_meshes,
-                                       polyline_mesh, world_parts)
+def scene_parts(world, route: np.ndarray, trajectory: np.ndarray, route_name: str = "path",
+                markers: Optional[dict] = None) -> dict:
+    """The named parts of a run's scene file, in order: vessel, cells, the route (a tube,
+    ``route_name``), ``markers`` and the trajectory (a thicker tube).
+
+    Parameters
+    ----------
+    world : World
+    route : ndarray, shape (P, 3)
+        The planned route, a.
+    trajectory : ndarray, shape (T, 3)
+        The robot's centres, a.
+    route_name : str
+    markers : dict, optional
+        More parts, name → ``(trimesh.Trimesh, rgba)``.
+    """
+    from planner.geometry.mesh import polyline_mesh
+    from planner.io.scene_export import PATH_RGBA, TRAJECTORY_RGBA, world_parts
 
     parts = world_parts(world)
-    parts["path"] = (polyline_mesh(plan.path, radius=0.35), PATH_RGBA)
+    parts[route_name] = (polyline_mesh(route, radius=0.35), PATH_RGBA)
+    parts.update(markers or {})
     parts["trajectory"] = (polyline_mesh(trajectory, radius=0.5), TRAJECTORY_RGBA)
-    export_meshes(parts, path)
+    return parts
+
+
+def write_glb(path: Path, world, plan, trajectory: np.ndarray) -> None:
+    """The run's scene file: vessel, cells, path, trajectory."""
+    from planner.io.scene_export import export_meshes
+
+    export_meshes(scene_parts(world, plan.path, trajectory), path)
 
 
 def write_run_outputs(out_dir: Path, world, result, summary: dict, v_sp: float,

@@ -65,7 +65,14 @@ def equal_box(ax, points: np.ndarray, pad: float = 5.0) -> None:
     ax.set_box_aspect(tuple(np.maximum(hi - lo, 1e-6)))
 
 
-def _panel_3d(points: np.ndarray) -> tuple[float, float, float, float]:
+#: The run picture's layout (figure inches; rectangles in figure fractions): a wide 3D panel
+#: (:func:`panel_3d`) above a panel against time, the colour bar at the right.
+RUN_FIGSIZE = (13, 8.5)
+RUN_TIME_PANEL = (0.07, 0.07, 0.86, 0.27)
+RUN_COLORBAR = (0.94, 0.5, 0.012, 0.35)
+
+
+def panel_3d(points: np.ndarray) -> tuple[float, float, float, float]:
     """Figure rectangle of the 3D panel, wider than the figure for a long vessel.
 
     matplotlib fits the whole rotatable box inside a square in its axes, so a vessel ten
@@ -78,6 +85,24 @@ def _panel_3d(points: np.ndarray) -> tuple[float, float, float, float]:
     grow = float(np.clip(elongation / 2.5, 1.0, 3.0))
     width, height = 1.08 * grow, 0.62 * grow
     return (0.46 - width / 2, 0.67 - height / 2, width, height)
+
+
+def route_figure(extent: np.ndarray):
+    """A figure in the run picture's layout: ``(fig, ax3d, ax_time)``.
+
+    ``extent`` (P, 3), a: the world points the 3D panel must show (its rectangle comes from
+    :func:`panel_3d`); the colour bar goes at :data:`RUN_COLORBAR`.
+    """
+    fig = plt.figure(figsize=RUN_FIGSIZE)
+    ax = fig.add_axes(panel_3d(extent), projection="3d")
+    ax.patch.set_alpha(0)  # the panel may overhang the one below
+    return fig, ax, fig.add_axes(RUN_TIME_PANEL)
+
+
+def side_view(ax) -> None:
+    """Look across the vessel's axis, without perspective: the axis ticks line up with it."""
+    ax.view_init(elev=16, azim=-86)
+    ax.set_proj_type("ortho")
 
 
 def label_axes(ax) -> None:
@@ -98,10 +123,8 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
     rec = result.record.arrays()
     traj, t, dist = rec["position"], rec["t"], rec["distance"]
     route = np.concatenate([traj, result.plan.path])
-    fig = plt.figure(figsize=(13, 8.5))
-    ax = fig.add_axes(_panel_3d(route if world.vessel.is_free
-                                else np.array(world.vessel.bounds())), projection="3d")
-    ax.patch.set_alpha(0)
+    fig, ax, ax2 = route_figure(route if world.vessel.is_free
+                                else np.array(world.vessel.bounds()))
     draw_world(ax, world, route)
     ax.plot(*view_points(result.plan.path).T, color="tab:blue", lw=1.2, ls="--", label="shortest path")
     sc = ax.scatter(*view_points(traj).T, c=t, cmap="viridis", s=3, depthshade=False)
@@ -110,18 +133,16 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
     box = route if world.vessel.is_free else np.concatenate([route, np.array(world.vessel.bounds())])
     equal_box(ax, view_points(box))
     label_axes(ax)
-    ax.view_init(elev=16, azim=-86)
-    ax.set_proj_type("ortho")  # no perspective: the axis ticks line up with the vessel
+    side_view(ax)
     handles, labels = ax.get_legend_handles_labels()
     fig.legend(handles, labels, loc="upper left", fontsize=9, bbox_to_anchor=(0.05, 0.95))
-    cb = fig.colorbar(sc, cax=fig.add_axes((0.94, 0.5, 0.012, 0.35)))
+    cb = fig.colorbar(sc, cax=fig.add_axes(RUN_COLORBAR))
     cb.set_label("time (τ)")
     # A figure title: the 3D axes may overhang the figure, and their own title with them.
     fig.suptitle(title or f"{result.controller} controller: "
                  f"{'reached' if result.reached else 'did not reach'} the target"
                  + (f" (cells within 14 a of the route shown)" if len(world.cells) else ""),
                  y=0.98)
-    ax2 = fig.add_axes((0.07, 0.07, 0.86, 0.27))
     ax2.plot(t, dist, color="tab:green", lw=1.5)
     if result.plan.length > 0 and v_sp > 0:
         t_min = result.plan.length / v_sp

@@ -27,10 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.util.jsonsafe import json_safe
-from planner.util.atomic import staged_directory
-from planner.io.outputs import TRAJECTORY_COLUMNS
+from planner.evaluation.sweeps import SURVEY_COLUMNS
+from planner.io.outputs import TRAJECTORY_COLUMNS, scene_parts, write_trajectory
 from planner.io.plots import plt, save_figure
+from planner.util.atomic import staged_directory
+from planner.util.jsonsafe import json_safe
 
 SURVEY_TRAJECTORY_COLUMNS = TRAJECTORY_COLUMNS + ["waypoint", "coverage"]
 WAYPOINT_COLUMNS = ["order", "x", "y", "z", "visited", "visit_step", "visit_time",
@@ -40,18 +41,9 @@ WAYPOINT_RGBA = (40, 160, 60, 255)
 
 
 def write_survey_trajectory(path: Path, result) -> None:
-    r = result.record.arrays()
-    rows = np.column_stack([
-        np.arange(len(r["t"])), r["t"], r["position"], r["orientation"], r["action"],
-        r["proxy"], r["distance"], r["collisions"], r["replans"].astype(int),
-        result.row_waypoint, result.coverage_curve,
-    ])
-    ints = {0, 14, 15, 16}  # step, collisions, replanned, waypoint
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(SURVEY_TRAJECTORY_COLUMNS)
-        for row in rows:
-            w.writerow([int(v) if i in ints else repr(float(v)) for i, v in enumerate(row)])
+    """The run's trajectory columns, then each row's waypoint (tour index) and coverage."""
+    write_trajectory(path, result.record, {"waypoint": result.row_waypoint,
+                                           "coverage": result.coverage_curve})
 
 
 def write_waypoints(path: Path, result, control_dt: float) -> None:
@@ -77,17 +69,13 @@ def write_survey_glb(path: Path, world, result) -> None:
     """Named parts: vessel, cells, tour, waypoints, trajectory."""
     import trimesh
 
-    from planner.geometry.mesh import (PATH_RGBA, TRAJECTORY_RGBA, export_meshes,
-                                       polyline_mesh, world_parts)
+    from planner.io.scene_export import export_meshes
 
-    parts = world_parts(world)
-    parts["tour"] = (polyline_mesh(result.tour_path, radius=0.35), PATH_RGBA)
     ball = trimesh.creation.icosphere(subdivisions=1, radius=1.2)
     balls = [ball.copy().apply_translation(p) for p in result.waypoints]
-    parts["waypoints"] = (trimesh.util.concatenate(balls), WAYPOINT_RGBA)
-    parts["trajectory"] = (polyline_mesh(result.record.arrays()["position"], radius=0.5),
-                           TRAJECTORY_RGBA)
-    export_meshes(parts, path)
+    markers = {"waypoints": (trimesh.util.concatenate(balls), WAYPOINT_RGBA)}
+    export_meshes(scene_parts(world, result.tour_path, result.record.arrays()["position"],
+                              route_name="tour", markers=markers), path)
 
 
 def plot_survey(world, result, path, title: str = "") -> None:
@@ -97,23 +85,25 @@ def plot_survey(world, result, path, title: str = "") -> None:
     from matplotlib.colors import Normalize
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-    from planner.io.pictures import draw_world, label_axes, view_points
+    from planner.io.pictures import (RUN_COLORBAR, draw_world, equal_box, label_axes,
+                                     route_figure, side_view, view_points)
 
     rec = result.record.arrays()
     traj, t = rec["position"], rec["t"]
 
-    lo, hi = world.vessel.bounds()
-    # A long vessel gets the full width for its 3D view, the coverage below it (like
-    # plot_run); a stubby one sits beside its coverage.
+    bounds = np.array(world.vessel.bounds())
+    lo, hi = bounds
+    # A long vessel gets the run picture's layout (the 3D view across the figure, the
+    # coverage below it); a stubby one sits beside its coverage.
     long = (hi[2] - lo[2]) > 2.0 * max(hi[0] - lo[0], hi[1] - lo[1])
     if long:
-        fig = plt.figure(figsize=(13, 7.8))
-        ax = fig.add_axes((-0.08, 0.3, 1.08, 0.64), projection="3d")
-        cax, cov_box = (0.94, 0.45, 0.012, 0.4), (0.08, 0.08, 0.84, 0.27)
+        fig, ax, ax2 = route_figure(bounds)
+        cax = RUN_COLORBAR
     else:
         fig = plt.figure(figsize=(14, 7.2))
         ax = fig.add_axes((-0.04, 0.02, 0.64, 0.9), projection="3d")
-        cax, cov_box = (0.55, 0.25, 0.01, 0.5), (0.68, 0.12, 0.3, 0.74)
+        ax2 = fig.add_axes((0.68, 0.12, 0.3, 0.74))
+        cax = (0.55, 0.25, 0.01, 0.5)
     # Faint cells: in a survey they fill the picture, and the route is what it is about, so
     # the route is drawn over them (no depth sorting) in its true colours.
     ax.computed_zorder = False
@@ -138,26 +128,19 @@ def plot_survey(world, result, path, title: str = "") -> None:
         ax.scatter(*view_points(result.waypoints[~seen]).T, color="tab:red", s=40, marker="X",
                    depthshade=False, label="waypoint, missed", zorder=5)
     ax.scatter(*view_points(result.start), color="black", s=50, marker="o", label="start", zorder=6)
-    box = view_points(np.concatenate([traj, result.tour_path, np.array(world.vessel.bounds())]))
-    b_lo, b_hi = box.min(axis=0) - 3.0, box.max(axis=0) + 3.0
-    ax.set_xlim(b_lo[0], b_hi[0])
-    ax.set_ylim(b_lo[1], b_hi[1])
-    ax.set_zlim(b_lo[2], b_hi[2])
-    # mplot3d fits a box for any rotation, which leaves a long one a fraction of the width.
-    ax.set_box_aspect(tuple(b_hi - b_lo), zoom=1.45 if long else 1.0)
+    equal_box(ax, view_points(np.concatenate([traj, result.tour_path, bounds])), pad=3.0)
     label_axes(ax)
     if long:
-        ax.view_init(elev=16, azim=-86)
-        ax.set_proj_type("ortho")
-        for artist in ax.collections + ax.lines:  # zoomed: keep the ends of the vessel
-            artist.set_clip_on(False)
+        side_view(ax)
+        # The 3D panel overhangs the figure: the legend goes on the figure, as in plot_run.
+        handles, labels = ax.get_legend_handles_labels()
+        fig.legend(handles, labels, loc="upper left", fontsize=10, bbox_to_anchor=(0.05, 0.95))
     else:
         ax.view_init(elev=18, azim=-70)
-    ax.legend(loc="upper left", fontsize=10, bbox_to_anchor=(0.06, 1.0))
+        ax.legend(loc="upper left", fontsize=10, bbox_to_anchor=(0.06, 1.0))
     cb = fig.colorbar(sc, cax=fig.add_axes(cax))
     cb.set_label("time (τ)", fontsize=11)
 
-    ax2 = fig.add_axes(cov_box)
     ax2.plot(t, 100 * result.coverage_curve, color="tab:green", lw=2)
     lb = result.lower_bound_time
     if np.isfinite(lb) and lb > 0:
@@ -182,7 +165,7 @@ def plot_survey(world, result, path, title: str = "") -> None:
     fig.suptitle(title or f"Survey ({result.pattern}, {result.controller} controller): {vessel}, "
                  f"{len(world.cells)} cells, {result.visited}/{len(result.waypoints)} waypoints "
                  f"visited, {result.steps} steps", fontsize=13, x=0.5, y=0.985)
-    save_figure(fig, path, dpi=130)
+    save_figure(fig, path, dpi=130, tight=not long)  # a long layout keeps its own size
 
 
 def movie_survey(world, result, path, frames: int = 90, fps: int = 12) -> None:
@@ -233,10 +216,6 @@ def write_survey_outputs(out_dir: Path, world, result, summary: dict, control_dt
 
 def write_survey_sweep(out_dir: Path, result: dict) -> dict[str, str]:
     """``survey --seeds``: ``runs.csv`` (one row per seed) and ``summary.json``, atomically."""
-    import csv
-
-    from planner.evaluation.sweeps import SURVEY_COLUMNS
-
     out_dir = Path(out_dir)
     outputs = {"runs": str(out_dir / "runs.csv"), "summary": str(out_dir / "summary.json")}
     with staged_directory(out_dir) as stage:
