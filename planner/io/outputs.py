@@ -88,6 +88,7 @@ def write_glb(path: Path, world, plan, trajectory: np.ndarray) -> None:
 def write_run_outputs(out_dir: Path, world, result, summary: dict, v_sp: float,
                       movie: bool = False, picture: bool = True) -> dict[str, str]:
     """Write every output of a run into ``out_dir``; returns name → final path."""
+    from planner.io.html_view import write_run_view
     from planner.io.pictures import movie_run, plot_run
 
     out_dir = Path(out_dir)
@@ -95,6 +96,7 @@ def write_run_outputs(out_dir: Path, world, result, summary: dict, v_sp: float,
              "scene": "scene.glb"}
     if picture:
         names["picture"] = "plan.png"
+        names["view"] = "view.html"
     if movie:
         names["movie"] = "movie.gif"
     outputs = {k: str(out_dir / v) for k, v in names.items()}
@@ -104,6 +106,7 @@ def write_run_outputs(out_dir: Path, world, result, summary: dict, v_sp: float,
         write_glb(stage / names["scene"], world, result.plan, result.record.arrays()["position"])
         if picture:
             plot_run(world, result, stage / names["picture"], v_sp)
+            write_run_view(stage / names["view"], world, result)
         if movie:
             movie_run(world, result, stage / names["movie"])
         (stage / names["summary"]).write_text(

@@ -194,9 +194,12 @@ def write_survey_outputs(out_dir: Path, world, result, summary: dict, control_dt
                          movie: bool = False) -> dict[str, str]:
     """Write every survey output into ``out_dir`` (atomically, all or nothing); returns
     name → final path."""
+    from planner.io.html_view import write_survey_view
+
     out_dir = Path(out_dir)
     names = {"trajectory": "trajectory.csv", "waypoints": "waypoints.csv", "tour": "tour.csv",
-             "summary": "summary.json", "picture": "survey.png", "scene": "scene.glb"}
+             "summary": "summary.json", "picture": "survey.png", "scene": "scene.glb",
+             "view": "view.html"}
     if movie:
         names["movie"] = "movie.gif"
     outputs = {k: str(out_dir / v) for k, v in names.items()}
@@ -206,6 +209,7 @@ def write_survey_outputs(out_dir: Path, world, result, summary: dict, control_dt
         write_tour(stage / names["tour"], result)
         write_survey_glb(stage / names["scene"], world, result)
         plot_survey(world, result, stage / names["picture"])
+        write_survey_view(stage / names["view"], world, result)
         if movie:
             movie_survey(world, result, stage / names["movie"])
         (stage / names["summary"]).write_text(json.dumps(
