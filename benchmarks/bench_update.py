@@ -7,7 +7,7 @@ they see the same machine load.
 - plain: the layer stack as written (Conv3d, BatchNorm3d, ReLU, MaxPool3d ×2), the textbook
   DDPG step: target networks in training mode, critic step, then the actor through a full
   critic forward and backward.
-- fast: planner.train.ddpg.Agent.update — the exact binary-image fast path of
+- fast: planner.train.update.ddpg_update — the exact binary-image fast path of
   planner.local.networks, the critic's image features shared by both losses, target networks
   evaluated without autograd (they too normalise with their batch's statistics).
 
@@ -18,14 +18,17 @@ from __future__ import annotations
 
 import argparse
 import copy
+import tempfile
 import time
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
+from planner.train.agent import Agent
 from planner.train.config import TrainConfig
-from planner.train.ddpg import Agent, Trainer
+from planner.train.ddpg import Trainer
+from planner.train.update import ddpg_update
 
 
 class PlainAgent:
@@ -77,21 +80,22 @@ def main() -> None:
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     cfg = TrainConfig(replay_size=20_000, threads=args.threads)
-    trainer = Trainer(cfg, "/tmp/microbot-bench-update")
+    trainer = Trainer(cfg, tempfile.mkdtemp(prefix="microbot-bench-update-"))
     while len(trainer.replay) < 5_000:  # realistic sensor frames from the training vessels
-        trainer._env_step()
+        trainer.rollout.step(trainer.agent.act)
     rng = np.random.default_rng(0)
     batches = [trainer.replay.sample(64, cfg.her_ratio, rng) for _ in range(args.updates)]
     fast, plain = trainer.agent, PlainAgent(trainer.agent, cfg)
+    updates = {"plain": plain.update, "fast": lambda b: ddpg_update(fast, b, cfg)}
     for b in batches[:2]:  # warm up both
-        fast.update(b)
-        plain.update(b)
+        for update in updates.values():
+            update(b)
     times = {"plain": [], "fast": []}
     for _ in range(args.rounds):
-        for name, agent in (("plain", plain), ("fast", fast)):
+        for name, update in updates.items():
             t = time.perf_counter()
             for b in batches:
-                agent.update(b)
+                update(b)
             times[name].append((time.perf_counter() - t) / len(batches))
     p, f = np.median(times["plain"]), np.median(times["fast"])
     print(f"threads {args.threads}, batch 64, {args.rounds} alternating rounds of "

@@ -1,6 +1,7 @@
 # Training configuration of the shipped policy (models/policy.safetensors):
 #   microbot train --config models/train-config.yaml --out runs/mine
-# Any other TrainConfig field keeps its default (planner/train/config.py).
+# Any other TrainConfig field keeps its default (planner/train/config.py); the network sizes
+# (SI 3.1) would nest under `network:`, e.g. `network: {sensor_width: 11}`.
 gamma: 0.9
 actor_lr: 1.0e-4
 critic_lr: 3.0e-4

@@ -117,3 +117,55 @@ def test_corrupt_missing_and_mismatched_models(tmp_path):
     truncated.write_bytes(path.read_bytes()[:200])
     with pytest.raises(ModelError):
         load_policy(truncated)
+
+
+def test_network_config_from_plain_data_names_the_bad_key():
+    from planner.errors import MicrobotError
+
+    assert NetworkConfig.from_dict({}) == NetworkConfig()
+    assert NetworkConfig.from_dict({"sensor_width": 7.0}).sensor_width == 7
+    for data, words in [({"sensor_width": 8}, "sensor_width: must be odd"),
+                        ({"goal_units": 0}, "goal_units: must be > 0"),
+                        ({"merge_units": True}, "merge_units: expected a whole number"),
+                        ({"merge_units": float("inf")}, "merge_units: expected a whole number"),
+                        ({"conv3_filters": 8}, "conv3_filters: unknown network option")]:
+        with pytest.raises(MicrobotError, match=words):
+            NetworkConfig.from_dict(data, "f.yaml", prefix="network.")
+
+
+@pytest.mark.parametrize("layout", ["network", "nested config", "flat config"])
+def test_a_checkpoint_carries_its_network(tmp_path, layout):
+    """A training checkpoint is read as a policy from its own records: the network entry of
+    today's checkpoints, or the config of older ones (nested, or the first flat keys)."""
+    net = NetworkConfig(sensor_width=5, conv1_filters=4, conv2_filters=4, goal_units=8,
+                        merge_units=16)
+    actor = Actor(net)
+    config = {"sensor_pixel": 2.0, "success_radius": 1.5}
+    ckpt = {"format": "microbot-checkpoint", "actor": actor.state_dict(),
+            "robot": {"v_sp": 100.0, "w_max": 50.0}, "updates": 3}
+    if layout == "network":
+        ckpt["network"] = net.as_dict()
+        ckpt["config"] = {**config, "network": NetworkConfig().as_dict()}  # the entry wins
+    elif layout == "nested config":
+        ckpt["config"] = {**config, "network": net.as_dict()}
+    else:
+        ckpt["config"] = {**config, **net.as_dict()}
+    path = tmp_path / "checkpoint.pt"
+    torch.save(ckpt, path)
+    policy = load_policy(path, expect=net)
+    assert policy.network == net and policy.sensor_pixel == 2.0 and policy.w_max == 50.0
+    for k, v in actor.state_dict().items():
+        assert torch.equal(v, policy.actor.state_dict()[k])
+    with pytest.raises(ModelError, match="another network"):
+        load_policy(path)  # the SI's sizes are expected by default
+
+
+def test_policy_io_needs_nothing_from_the_trainer():
+    import subprocess
+    import sys
+
+    code = ("import sys, planner.local.policy_io; "
+            "print(sorted(m for m in sys.modules if m.startswith('planner.train')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"

@@ -18,7 +18,7 @@ import yaml
 TINY = dict(
     environments=["free"], n_robots=8, max_steps=10, success_radius=2.0, min_distance=3.0,
     curriculum_scale=6.0, batch_size=16, actor_lr=1e-3, critic_lr=1e-3, learning_starts=100,
-    sensor_width=3, conv1_filters=2, conv2_filters=2, goal_units=8, merge_units=8,
+    network=dict(sensor_width=3, conv1_filters=2, conv2_filters=2, goal_units=8, merge_units=8),
     log_every=20, eval_every=0, checkpoint_every=1.0, replay_size=5000, threads=1,
 )
 CLI = [sys.executable, "-m", "cli.main"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Optional
 
@@ -55,9 +56,53 @@ def train(
     check_writable_dir(out_dir)
     if resume is not None and not Path(resume).exists():
         fail(f"--resume {resume}: no such checkpoint")
-    trainer = Trainer(cfg, out_dir, resume=resume, console=err)
-    result = trainer.run()
+    curve = _LearningCurve()
+    trainer = Trainer(cfg, out_dir, resume=resume, after_save=curve)
+    with _progress(disable=as_json or not err.is_terminal) as bar:
+        task = bar.add_task("training", total=cfg.total_updates, completed=trainer.updates,
+                            info="")
+        result = trainer.run(
+            progress=lambda updates, info: bar.update(task, completed=updates, info=info))
+    curve(out_dir, final=True)
+    if (out_dir / "learning_curve.png").exists():
+        result["outputs"]["learning_curve"] = str(out_dir / "learning_curve.png")
     emit(result, as_json, _render)
+
+
+class _LearningCurve:
+    """Draws learning_curve.png from log.csv: after a checkpoint at most once a minute (a
+    picture costs more than the checkpoint of a small run), and at the end of the run."""
+
+    def __init__(self, every_seconds: float = 60.0):
+        self.every = every_seconds
+        self.last = time.monotonic()
+
+    def __call__(self, run_dir: Path, final: bool = False) -> None:
+        if not final and time.monotonic() - self.last < self.every:
+            return
+        from planner.io.plots import plot_learning_curve
+
+        self.last = time.monotonic()
+        log = Path(run_dir) / "log.csv"
+        if not log.exists():
+            return
+        try:
+            plot_learning_curve(log, Path(run_dir) / "learning_curve.png")
+        except Exception:  # a picture must never cost a checkpoint or a long run
+            pass
+
+
+def _progress(disable: bool):
+    """The training bar: updates done, timing, and the last log row's summary (literal)."""
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                               TimeElapsedColumn, TimeRemainingColumn)
+
+    return Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TimeElapsedColumn(), TimeRemainingColumn(),
+        TextColumn("{task.fields[info]}", markup=False),
+        console=err, transient=False, disable=disable,
+    )
 
 
 def _render(r: dict) -> None:
@@ -65,4 +110,4 @@ def _render(r: dict) -> None:
     out.print(f"{state} after {r['updates']} updates, {r['episodes']} episodes, "
               f"{r['wall_seconds']:.0f} s; recent success rate {r['success_rate']:.2f}")
     for name, path in r["outputs"].items():
-        out.print(f"  {name:15s} {path}")
+        out.print(f"  {name:15s} {path}", markup=False, soft_wrap=True)

@@ -2,7 +2,8 @@
 
 Safetensors holds only tensors and a JSON header, so reading a policy can never run code.
 Training checkpoints (``.pt``) are read with ``torch.load(weights_only=True)``, which refuses
-anything but tensors and plain containers.
+anything but tensors and plain containers. Both carry their network sizes, so a policy is
+rebuilt from the file alone, without the trainer's configuration code.
 
 Metadata (all strings): ``format = microbot-policy``, ``network`` (JSON of
 :class:`~planner.local.networks.NetworkConfig`), ``sensor_pixel`` (a), ``v_sp`` and
@@ -19,7 +20,7 @@ from typing import Any
 
 import torch
 
-from planner.errors import ModelError
+from planner.errors import MicrobotError, ModelError
 from planner.local.networks import Actor, NetworkConfig
 
 FORMAT = "microbot-policy"
@@ -137,18 +138,41 @@ def _load_checkpoint(path: Path, expect: NetworkConfig | None) -> Policy:
         ) from None
     if not isinstance(ckpt, dict) or "actor" not in ckpt or "config" not in ckpt:
         raise ModelError(f"{path}: not a microbot training checkpoint (no actor weights)")
-    from planner.train.config import TrainConfig, network_config
-
-    cfg_dict = ckpt["config"]
-    tcfg = TrainConfig.from_dict(
-        {k: v for k, v in cfg_dict.items() if k in TrainConfig.__dataclass_fields__}, str(path)
-    )
+    try:
+        network = checkpoint_network(ckpt, str(path))
+        pixel = float(ckpt["config"]["sensor_pixel"])
+        radius = float(ckpt["config"]["success_radius"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelError(f"{path}: checkpoint metadata is incomplete or corrupt ({exc})") from None
+    except MicrobotError as exc:  # sizes that build no network
+        raise ModelError(str(exc)) from None
     robot = ckpt.get("robot", {"v_sp": 100.0, "w_max": 100.0})
-    actor = _build_actor(path, network_config(tcfg), ckpt["actor"], expect)
+    actor = _build_actor(path, network, ckpt["actor"], expect)
     return Policy(
-        actor, tcfg.sensor_pixel, float(robot["v_sp"]), float(robot["w_max"]),
-        tcfg.success_radius, {"updates": int(ckpt.get("updates", 0))},
+        actor, pixel, float(robot["v_sp"]), float(robot["w_max"]), radius,
+        {"updates": int(ckpt.get("updates", 0))},
     )
+
+
+def checkpoint_network(ckpt: dict[str, Any], source: str = "checkpoint") -> NetworkConfig:
+    """The network sizes a training checkpoint was written for.
+
+    A checkpoint carries them as ``network``; older ones only inside their training config,
+    nested (``config.network``) or as the flat keys of the first format (``config.sensor_width``
+    …). Sizes absent from an old config were at their defaults when it was written.
+
+    Raises
+    ------
+    MicrobotError
+        Sizes that are not whole numbers > 0, naming the key.
+    """
+    if isinstance(ckpt.get("network"), dict):
+        return NetworkConfig.from_dict(ckpt["network"], source, prefix="network.")
+    config = ckpt.get("config") or {}
+    if isinstance(config.get("network"), dict):
+        return NetworkConfig.from_dict(config["network"], source, prefix="network.")
+    flat = {k: config[k] for k in NetworkConfig.names() if k in config}
+    return NetworkConfig.from_dict(flat, source)
 
 
 def _build_actor(path: Path, cfg: NetworkConfig, tensors: dict, expect: NetworkConfig | None):

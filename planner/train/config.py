@@ -1,19 +1,23 @@
-"""Training configuration: one dataclass, SI 3.3's values as defaults (SPEC §5).
+"""Training configuration: one dataclass, SI 3.3's values as defaults (docs/method.md §5).
 
 A YAML file passed to ``microbot train --config`` overrides any field by name; unknown names
-are an error. The shipped policy's own config lives beside it in ``models/``.
+are an error. The network sizes nest under ``network:`` (their defaults are written once, in
+:class:`~planner.local.networks.NetworkConfig`). The shipped policy's own config lives beside
+it in ``models/``.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from planner.errors import MicrobotError
+from planner.local.networks import NetworkConfig
 
 #: The SI's training environments: five cylinders of height 100 and free space.
 SI_ENVIRONMENTS = (
@@ -126,18 +130,13 @@ class TrainConfig:
     larger radius drive a robot that can turn tighter: it then turns at most w*_max."""
 
     # --- sensor and networks ---------------------------------------------------------------------
-    sensor_width: int = 11
-    """Voxels W per side of the sensor image."""
     sensor_pixel: float = 2.5
     """Voxel size U, a."""
-    conv1_filters: int = 32
-    """Filters of the first convolution."""
-    conv2_filters: int = 64
-    """Filters of the second convolution."""
-    goal_units: int = 32
-    """Width of the goal embedding layer."""
-    merge_units: int = 64
-    """Width of the layer after the merge."""
+    network: NetworkConfig = field(default_factory=NetworkConfig)
+    """Sizes of the actor and critic, the sensor width W among them (SI 3.1;
+    :class:`~planner.local.networks.NetworkConfig`). In YAML a mapping under ``network:``;
+    the flat keys of older configs and checkpoints (``sensor_width: 11`` at the top level)
+    are read too."""
 
     # --- output ----------------------------------------------------------------------------------
     checkpoint_every: float = 600.0
@@ -149,38 +148,48 @@ class TrainConfig:
     training world, logged to the CSV as eval_success (0: never; a multiple of log_every)."""
 
     def as_dict(self) -> dict[str, Any]:
+        """Plain data (the network as a nested mapping), as YAML and checkpoints hold it."""
         out = dataclasses.asdict(self)
         out["environments"] = list(self.environments)
         return out
 
     @staticmethod
     def from_dict(data: dict[str, Any], source: str = "config") -> "TrainConfig":
-        names = {f.name: f for f in dataclasses.fields(TrainConfig)}
+        """A validated config from plain data; missing fields keep their defaults.
+
+        The network sizes may come nested (``network: {sensor_width: 11}``) or, as older
+        configs and checkpoints wrote them, as top-level keys; one key given both ways is an
+        error.
+
+        Raises
+        ------
+        MicrobotError
+            An unknown name, a value of the wrong type, or a setting :meth:`validate` refuses,
+            naming the key.
+        """
+        defaults = TrainConfig()
+        names = {f.name for f in dataclasses.fields(TrainConfig)}
         kwargs: dict[str, Any] = {}
+        network: dict[str, Any] = {}
+        if "network" in data:
+            nested = data["network"]
+            if not isinstance(nested, dict):
+                raise MicrobotError(f"{source}: network: expected a mapping of "
+                                    f"{', '.join(NetworkConfig.names())}")
+            network.update(nested)
         for key, value in data.items():
-            if key not in names:
+            if key == "network":
+                continue
+            if key in NetworkConfig.names():  # the flat form of older files
+                if key in network:
+                    raise MicrobotError(f"{source}: {key}: given both at the top level and "
+                                        f"under network:")
+                network[key] = value
+            elif key not in names:
                 raise MicrobotError(f"{source}: {key}: unknown training option")
-            default = getattr(TrainConfig(), key)
-            if key == "environments":
-                if not isinstance(value, (list, tuple)) or not value:
-                    raise MicrobotError(f"{source}: environments: expected a list of scene files")
-                value = tuple(str(v) for v in value)
-            elif isinstance(default, bool):
-                if not isinstance(value, bool):
-                    raise MicrobotError(f"{source}: {key}: expected true or false, got {value!r}")
-            elif isinstance(value, bool):
-                raise MicrobotError(f"{source}: {key}: expected a number, got {value!r}")
-            elif isinstance(default, int) and not isinstance(default, bool):
-                if not isinstance(value, (int, float)) or float(value) != int(value):
-                    raise MicrobotError(f"{source}: {key}: expected a whole number, got {value!r}")
-                value = int(value)
-            elif isinstance(default, float):
-                if not isinstance(value, (int, float)):
-                    raise MicrobotError(f"{source}: {key}: expected a number, got {value!r}")
-                value = float(value)
-            elif isinstance(default, str) and not isinstance(value, str):
-                raise MicrobotError(f"{source}: {key}: expected text, got {value!r}")
-            kwargs[key] = value
+            else:
+                kwargs[key] = _coerce(key, value, getattr(defaults, key), source)
+        kwargs["network"] = NetworkConfig.from_dict(network, source, prefix="network.")
         cfg = TrainConfig(**kwargs)
         cfg.validate(source)
         return cfg
@@ -201,54 +210,91 @@ class TrainConfig:
         return TrainConfig.from_dict(data, str(path))
 
     def validate(self, source: str = "config") -> None:
+        """Refuse settings that make no sense or would never end.
+
+        Raises
+        ------
+        MicrobotError
+            Naming the first offending key, e.g. ``updates_per_step <= 0`` (the loop would
+            only ever step robots), ``learning_starts > replay_size`` (updates would wait for
+            a memory that cannot fill), ``eval_every`` not a multiple of ``log_every``
+            (evaluations happen on log rows, so it would never run).
+        """
+        def refuse(key: str, rule: str) -> None:
+            raise MicrobotError(f"{source}: {key}: {rule} (got {getattr(self, key)!r})")
+
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, float) and math.isnan(value):
+                refuse(f.name, "must be a number")
         positive = [
             "total_updates", "n_robots", "max_steps", "success_radius", "batch_size",
-            "replay_size", "actor_lr", "critic_lr", "tau", "sensor_width", "sensor_pixel",
-            "conv1_filters", "conv2_filters", "goal_units", "merge_units", "curriculum_scale",
-            "robot_r_vw",
-            "policy_delay",
-            "curriculum_decay", "checkpoint_every", "log_every", "threads",
+            "replay_size", "actor_lr", "critic_lr", "tau", "sensor_pixel", "curriculum_scale",
+            "robot_r_vw", "policy_delay", "updates_per_step", "curriculum_decay",
+            "checkpoint_every", "log_every", "threads",
         ]
         for key in positive:
             if getattr(self, key) <= 0:
-                raise MicrobotError(f"{source}: {key}: must be > 0 (got {getattr(self, key)})")
-        if self.sensor_width % 2 == 0:
-            raise MicrobotError(f"{source}: sensor_width: must be odd (got {self.sensor_width})")
-        if self.target_noise < 0:
-            raise MicrobotError(f"{source}: target_noise: must be >= 0 (got {self.target_noise})")
+                refuse(key, "must be > 0")
+        for key in ("learning_starts", "eval_every", "reseed_every", "min_distance",
+                    "target_noise", "action_l2", "preactivation_l2", "time_budget"):
+            if getattr(self, key) < 0:
+                refuse(key, "must be >= 0")
+        self.network.validate(source, prefix="network.")
         if not 0 <= self.gamma < 1:
-            raise MicrobotError(f"{source}: gamma: must be in [0, 1) (got {self.gamma})")
-        if not 0 <= self.random_action_prob <= 1:
-            raise MicrobotError(
-                f"{source}: random_action_prob: must be in [0, 1] (got {self.random_action_prob})"
-            )
-        if not 0 <= self.her_ratio <= 1:
-            raise MicrobotError(f"{source}: her_ratio: must be in [0, 1] (got {self.her_ratio})")
+            refuse("gamma", "must be in [0, 1)")
+        if not 0 < self.tau <= 1:
+            refuse("tau", "must be in (0, 1]")
+        for key in ("random_action_prob", "her_ratio"):
+            if not 0 <= getattr(self, key) <= 1:
+                refuse(key, "must be in [0, 1]")
         if self.device not in ("cpu", "cuda"):
-            raise MicrobotError(f"{source}: device: must be cpu or cuda (got {self.device!r})")
-        if self.time_budget < 0:
-            raise MicrobotError(f"{source}: time_budget: must be >= 0 (got {self.time_budget})")
+            refuse("device", "must be cpu or cuda")
+        # The loop waits for max(learning_starts, batch_size) transitions before updating and
+        # stores whole episodes: a memory too small for either never lets it start.
+        if self.learning_starts > self.replay_size:
+            raise MicrobotError(f"{source}: learning_starts: must be <= replay_size "
+                                f"(got {self.learning_starts} > {self.replay_size})")
+        if self.batch_size > self.replay_size:
+            raise MicrobotError(f"{source}: batch_size: must be <= replay_size "
+                                f"(got {self.batch_size} > {self.replay_size})")
+        if self.max_steps > self.replay_size:
+            raise MicrobotError(f"{source}: max_steps: must be <= replay_size, an episode is "
+                                f"stored whole (got {self.max_steps} > {self.replay_size})")
+        if self.eval_every % self.log_every:
+            raise MicrobotError(f"{source}: eval_every: must be a multiple of log_every "
+                                f"(got {self.eval_every} and {self.log_every})")
+
+
+def _coerce(key: str, value: Any, default: Any, source: str) -> Any:
+    """A YAML value as the type of the field's default, or a MicrobotError naming the key."""
+    if key == "environments":
+        if not isinstance(value, (list, tuple)) or not value:
+            raise MicrobotError(f"{source}: environments: expected a list of scene files")
+        return tuple(str(v) for v in value)
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise MicrobotError(f"{source}: {key}: expected true or false, got {value!r}")
+        return value
+    if isinstance(default, str):
+        if not isinstance(value, str):
+            raise MicrobotError(f"{source}: {key}: expected text, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MicrobotError(f"{source}: {key}: expected a number, got {value!r}")
+    if isinstance(default, int):
+        if not math.isfinite(value) or float(value) != int(value):
+            raise MicrobotError(f"{source}: {key}: expected a whole number, got {value!r}")
+        return int(value)
+    if math.isnan(value):
+        raise MicrobotError(f"{source}: {key}: expected a number, got {value!r}")
+    return float(value)
 
 
 def curriculum_distance(cfg: TrainConfig, episode: float) -> float:
     """D(k) = S_m (T_e + (T_s - T_e) exp(-k / T_d)), a: the largest start–goal distance of
-    episode k. It starts at S_m T_s and grows to S_m T_e (SPEC §5)."""
-    import math
-
+    episode k. It starts at S_m T_s and grows to S_m T_e (docs/method.md §5)."""
     return cfg.curriculum_scale * (
         cfg.curriculum_end
         + (cfg.curriculum_start - cfg.curriculum_end) * math.exp(-episode / cfg.curriculum_decay)
     )
-
-
-def network_config(cfg: TrainConfig):
-    from planner.local.networks import NetworkConfig
-
-    return NetworkConfig(
-        sensor_width=cfg.sensor_width,
-        conv1_filters=cfg.conv1_filters,
-        conv2_filters=cfg.conv2_filters,
-        goal_units=cfg.goal_units,
-        merge_units=cfg.merge_units,
-    )
-

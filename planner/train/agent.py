@@ -1,0 +1,113 @@
+"""The DDPG agent: actor μ, critic Q, their target networks μ', Q' and the two optimisers.
+
+What changes them is :func:`planner.train.update.ddpg_update`; this module only builds,
+runs and (de)serialises them.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+import torch
+
+from planner.local.networks import Actor, Critic, NetworkConfig
+
+
+class Agent:
+    """Actor, critic, their targets and Adam optimisers, on one torch device.
+
+    Parameters
+    ----------
+    network : NetworkConfig
+        Sizes of both networks (SI 3.1).
+    actor_lr, critic_lr : float
+        Adam learning rates.
+    device : str
+        ``cpu`` or ``cuda``.
+
+    Attributes
+    ----------
+    critic_updates : int
+        Critic steps taken so far; with TD3's policy delay the actor and the targets move on
+        every ``policy_delay``-th one. Saved with the agent, so a resumed run keeps the phase.
+    """
+
+    def __init__(self, network: NetworkConfig, actor_lr: float, critic_lr: float,
+                 device: str = "cpu"):
+        self.network = network
+        self.device = torch.device(device)
+        self.actor = Actor(network).to(self.device)
+        self.critic = Critic(network).to(self.device)
+        # Target networks normalise with the statistics of their own batch (training mode),
+        # never with running averages: in a world whose frames are all alike (free space has
+        # empty frames) a batch-norm variance is ~0 and a lagging running mean, amplified by
+        # 1/sqrt(eps), made the target critic answer > 1 everywhere and Q collapse to 1.
+        # Momentum 0 keeps their forward passes from touching the running statistics, which
+        # the soft update carries over from the online networks.
+        self.actor_target = copy.deepcopy(self.actor).train()
+        self.critic_target = copy.deepcopy(self.critic).train()
+        for net in (self.actor_target, self.critic_target):
+            for p in net.parameters():
+                p.requires_grad_(False)
+            for m in net.modules():
+                if isinstance(m, torch.nn.BatchNorm3d):
+                    m.momentum = 0.0
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=actor_lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=critic_lr)
+        # Gradients are taken with respect to these lists only (``backward(inputs=...)``):
+        # the actor's loss runs through the critic's head without touching its gradients.
+        self.actor_params = list(self.actor.parameters())
+        self.critic_params = list(self.critic.parameters())
+        self.critic_updates = 0
+
+    @classmethod
+    def for_config(cls, cfg) -> "Agent":
+        """The agent a :class:`~planner.train.config.TrainConfig` describes."""
+        return cls(cfg.network, cfg.actor_lr, cfg.critic_lr, cfg.device)
+
+    def tensor(self, x: np.ndarray, dtype=torch.float32) -> torch.Tensor:
+        """A numpy array on the agent's device."""
+        return torch.as_tensor(x, dtype=dtype, device=self.device)
+
+    @torch.inference_mode()
+    def act(self, images: np.ndarray, goals: np.ndarray) -> np.ndarray:
+        """Deterministic actions μ(s).
+
+        Parameters
+        ----------
+        images : ndarray of uint8 {0, 1}, shape (N, W, W, W)
+        goals : ndarray, shape (N, 6)
+            Goal inputs (:func:`planner.sim.sensor.goal_vector`).
+
+        Returns
+        -------
+        ndarray of float64, shape (N, 2), in [-1, 1]
+        """
+        self.actor.eval()
+        a = self.actor(self.tensor(images, torch.uint8), self.tensor(goals))
+        return a.cpu().numpy().astype(np.float64)
+
+    def state_dict(self) -> dict[str, Any]:
+        """Weights, target weights, optimiser states and the critic-step count."""
+        return {
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "critic_updates": self.critic_updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any], updates: int = 0) -> None:
+        """Restore :meth:`state_dict`; ``updates`` stands in for the critic-step count of
+        checkpoints written before it was saved (one critic step per update)."""
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.actor_target.load_state_dict(state["actor_target"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.critic_updates = int(state.get("critic_updates", updates))

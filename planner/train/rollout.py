@@ -1,0 +1,251 @@
+"""Rollout: the training worlds and the batch of robots that explores them.
+
+``n_robots`` robots are spread evenly over the training worlds and stepped together, each
+running its own episode:
+
+1. every robot observes (sensor image, goal input) and acts: ``a = clip(μ(s) + η_OU, -1, 1)``
+   (with probability ``random_action_prob`` a uniformly random action instead);
+2. the simulator advances all robots one control step (Eq. 1, noise on);
+3. a robot within ``success_radius`` of its goal, or out of steps, ends its episode: the
+   episode goes to the replay memory whole, and the robot gets a new task whose start–goal
+   distance is at most D(k), k the number of episodes begun so far. A vessel's cells are
+   placed afresh every ``reseed_every`` episodes in it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from planner.config import RbcSpec, RobotSpec, VesselSpec, load_scene
+from planner.geometry.world import World
+from planner.sim.dynamics import RobotState, Simulator
+from planner.sim.sensor import Sensor, goal_vector
+from planner.train.config import TrainConfig, curriculum_distance
+from planner.train.replay import HindsightReplay
+from planner.train.tasks import OrnsteinUhlenbeck, sample_tasks
+
+#: The robot the policy is trained for (docs/method.md §1 defaults): v* = 100 a/τ,
+#: w*_max = 100 rad/τ.
+TRAIN_ROBOT = RobotSpec()
+
+#: Offset between the cell seeds of successive generations of one training vessel.
+RESEED_STRIDE = 7919
+
+#: Finished episodes remembered for the success rate and mean episode length.
+RECENT_EPISODES = 400
+
+
+def train_robot(cfg: TrainConfig) -> RobotSpec:
+    """The training robot of a config: docs/method.md §1's, with the config's turn radius."""
+    return dataclasses.replace(TRAIN_ROBOT, r_vw=cfg.robot_r_vw)
+
+
+@dataclass
+class TrainingWorld:
+    """One training environment and the robots assigned to it."""
+
+    name: str
+    vessel: VesselSpec
+    rbc: RbcSpec
+    world: World
+    sim: Simulator
+    sensor: Sensor
+    slots: np.ndarray
+    """Indices (into the robot batch) of the robots in this world."""
+    episodes: int = 0
+    """Episodes begun in this world."""
+    generation: int = 0
+    """How many times its cells were placed afresh."""
+
+    def regenerate(self, generation: int, cfg: TrainConfig) -> None:
+        """Place the cells of generation ``generation`` (seed rbc.seed + 7919 · generation)."""
+        self.generation = generation
+        rbc = RbcSpec(self.rbc.volume_fraction, self.rbc.scale,
+                      self.rbc.seed + RESEED_STRIDE * generation)
+        self.world, self.sim, self.sensor = make_world(self.vessel, rbc, cfg)
+
+
+def make_world(vessel: VesselSpec, rbc: RbcSpec, cfg: TrainConfig
+               ) -> tuple[World, Simulator, Sensor]:
+    """A world with its cells placed, the training robot's simulator and the sensor."""
+    world = World.from_specs(vessel, rbc)
+    return (world, Simulator(world, train_robot(cfg)),
+            Sensor(world, cfg.network.sensor_width, cfg.sensor_pixel))
+
+
+def build_worlds(cfg: TrainConfig) -> list[TrainingWorld]:
+    """The config's environments (scene files or ``free``), robots dealt round-robin."""
+    worlds = []
+    for i, name in enumerate(cfg.environments):
+        if name == "free":
+            vessel, rbc = VesselSpec("free"), RbcSpec()
+        else:
+            path = Path(name)
+            if not path.exists():  # relative to the checkout, whatever the working folder
+                path = Path(__file__).resolve().parents[2] / name
+            scene = load_scene(path)
+            vessel, rbc = scene.vessel, scene.rbc
+        world, sim, sensor = make_world(vessel, rbc, cfg)
+        slots = np.arange(i, cfg.n_robots, len(cfg.environments))
+        worlds.append(TrainingWorld(name, vessel, rbc, world, sim, sensor, slots))
+    return worlds
+
+
+def _empty_episode() -> dict[str, list]:
+    return {k: [] for k in ("img0", "pos0", "ori0", "action", "img1", "pos1", "ori1")}
+
+
+class Rollout:
+    """The robot batch: tasks, exploration noise, one control step at a time.
+
+    Parameters
+    ----------
+    cfg : TrainConfig
+    worlds : list of TrainingWorld
+    replay : HindsightReplay
+        Finished episodes are added to it.
+    task_rng, noise_rng, sim_rng : numpy Generator
+        Task sampling; exploration (OU and ε-random actions); Brownian noise of Eq. 1.
+
+    Attributes
+    ----------
+    episodes : int
+        Episodes begun, over all worlds (the curriculum's k).
+    env_steps : int
+        Control steps of the whole batch.
+    recent : list of (bool, int)
+        (success, steps) of the last finished episodes, oldest first.
+    """
+
+    def __init__(self, cfg: TrainConfig, worlds: list[TrainingWorld], replay: HindsightReplay,
+                 task_rng: np.random.Generator, noise_rng: np.random.Generator,
+                 sim_rng: np.random.Generator):
+        self.cfg = cfg
+        self.worlds = worlds
+        self.replay = replay
+        self.task_rng, self.noise_rng, self.sim_rng = task_rng, noise_rng, sim_rng
+        self.reach = 0.5 * cfg.network.sensor_width * cfg.sensor_pixel
+        self.episodes = 0
+        self.env_steps = 0
+        self.recent: list[tuple[bool, int]] = []
+        n = cfg.n_robots
+        self.state = RobotState.create(np.zeros((n, 3)), np.tile([1.0, 0.0, 0.0], (n, 1)))
+        self.goals = np.zeros((n, 3))
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.ou = OrnsteinUhlenbeck(n, 2, cfg.ou_mean, cfg.ou_sigma, cfg.ou_theta)
+        self.buffers: list[dict[str, list]] = [_empty_episode() for _ in range(n)]
+        self.images = np.zeros((n,) + (cfg.network.sensor_width,) * 3, dtype=np.uint8)
+        # Robots get their first tasks when stepping starts, so that a freshly loaded
+        # checkpoint is exactly the saved state (in-flight episodes are not saved).
+        self._started = False
+
+    # --- tasks --------------------------------------------------------------------------------
+
+    def reset(self, w: TrainingWorld, slots: np.ndarray) -> None:
+        """New tasks for the robots ``slots`` of world ``w`` (all of its robots when its
+        cells are placed afresh)."""
+        if not len(slots):
+            return
+        cfg = self.cfg
+        if cfg.reseed_every and w.rbc.volume_fraction > 0 and w.episodes >= cfg.reseed_every * (
+            w.generation + 1
+        ):
+            w.regenerate(w.generation + 1, cfg)
+            slots = w.slots  # a new world: every robot in it starts afresh
+            for s in slots:
+                self.buffers[s] = _empty_episode()
+        distance = curriculum_distance(cfg, self.episodes)
+        start, heading, goal = sample_tasks(
+            w.world, len(slots), distance, cfg.min_distance, self.task_rng
+        )
+        self.state.positions[slots] = start
+        self.state.orientations[slots] = heading
+        self.goals[slots] = goal
+        self.steps[slots] = 0
+        self.ou.reset(slots)
+        self.images[slots] = w.sensor.images(start, heading)
+        self.episodes += len(slots)
+        w.episodes += len(slots)
+
+    # --- one control step of every robot -------------------------------------------------------
+
+    def step(self, act: Callable[[np.ndarray, np.ndarray], np.ndarray]) -> None:
+        """One control step of every robot; finished episodes go to the replay memory.
+
+        Parameters
+        ----------
+        act : callable
+            ``act(images (N, W, W, W), goal inputs (N, 6)) -> actions (N, 2)``: the
+            deterministic actor, to which the exploration noise is added here.
+        """
+        cfg = self.cfg
+        if not self._started:
+            for w in self.worlds:
+                self.reset(w, w.slots)
+            self._started = True
+        pos0 = self.state.positions.copy()
+        ori0 = self.state.orientations.copy()
+        img0 = self.images.copy()
+        goal_in = goal_vector(pos0, ori0, self.goals, self.reach)
+        action = np.clip(act(img0, goal_in) + self.ou.sample(self.noise_rng), -1, 1)
+        if cfg.random_action_prob:
+            explore = self.noise_rng.random(cfg.n_robots) < cfg.random_action_prob
+            action[explore] = self.noise_rng.uniform(-1, 1, (int(explore.sum()), 2))
+        for w in self.worlds:
+            sub = RobotState(
+                self.state.positions[w.slots], self.state.orientations[w.slots],
+                np.zeros(len(w.slots), dtype=np.int64),
+            )
+            w.sim.step(sub, action[w.slots], self.sim_rng)
+            self.state.positions[w.slots] = sub.positions
+            self.state.orientations[w.slots] = sub.orientations
+            self.images[w.slots] = w.sensor.images(sub.positions, sub.orientations)
+        self.steps += 1
+        self.env_steps += 1
+        for i in range(cfg.n_robots):
+            b = self.buffers[i]
+            b["img0"].append(img0[i]); b["pos0"].append(pos0[i]); b["ori0"].append(ori0[i])
+            b["action"].append(action[i]); b["img1"].append(self.images[i].copy())
+            b["pos1"].append(self.state.positions[i].copy())
+            b["ori1"].append(self.state.orientations[i].copy())
+        dist = np.linalg.norm(self.state.positions - self.goals, axis=1)
+        success = dist <= cfg.success_radius
+        ended = success | (self.steps >= cfg.max_steps)
+        for w in self.worlds:
+            finished = w.slots[ended[w.slots]]
+            for i in finished:
+                b = self.buffers[i]
+                self.replay.add_episode(
+                    np.stack(b["img0"]), np.stack(b["pos0"]), np.stack(b["ori0"]),
+                    np.stack(b["action"]), np.stack(b["img1"]), np.stack(b["pos1"]),
+                    np.stack(b["ori1"]), self.goals[i],
+                )
+                self.recent.append((bool(success[i]), int(self.steps[i])))
+                self.buffers[i] = _empty_episode()
+            self.reset(w, finished)
+        del self.recent[:-RECENT_EPISODES]
+
+    # --- persistence (the counters; in-flight episodes are dropped) ----------------------------
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "episodes": self.episodes,
+            "env_steps": self.env_steps,
+            "recent": [[int(s), int(n)] for s, n in self.recent],
+            "world_episodes": [[w.episodes, w.generation] for w in self.worlds],
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore the counters and re-place the cells of every world at its generation."""
+        self.episodes = int(state["episodes"])
+        self.env_steps = int(state["env_steps"])
+        self.recent = [(bool(s), int(n)) for s, n in state["recent"]]
+        for w, (episodes, generation) in zip(self.worlds, state["world_episodes"]):
+            w.episodes, w.generation = int(episodes), int(generation)
+            if generation:
+                w.regenerate(int(generation), self.cfg)
