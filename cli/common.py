@@ -33,7 +33,8 @@ EXECUTOR_HELP = ("serial, process (local worker processes) or ray (a Ray cluster
 SEED_OPTION = typer.Option(0, "--seed", help="Seeds the robot's initial heading and its "
                            "Brownian noise (cells come from the scene's rbc.seed).")
 CONTROLLER_OPTION = typer.Option("policy", "--controller", help="policy (the pretrained DDPG "
-                                 "actor) or greedy (turn toward the waypoint, blind).")
+                                 "actor), greedy (turn toward the waypoint, blind) or potential "
+                                 "(greedy's turn plus a repulsion from what the sensor sees).")
 MODEL_OPTION = typer.Option(None, "--model", help="Policy file (default: the shipped "
                             "models/policy.safetensors).")
 SPACING_OPTION = typer.Option(1.0, "--spacing", help="Lattice spacing h, a.")
@@ -42,7 +43,15 @@ MOVIE_OPTION = typer.Option(False, "--movie", help="Also write movie.gif (needs 
 PROXY_OPTION = typer.Option("sight", "--proxy", help="Proxy-target rule: sight (the first "
                             "guide point ℓ ahead, or the farthest one before it in a straight "
                             "line of sight when a cell or the wall is in the way) or lookahead "
-                            "(SPEC §6 / the SI: always the point ℓ ahead).")
+                            "(docs/method.md §6 / the SI: always the point ℓ ahead).")
+GLOBAL_MAP_OPTION = typer.Option("cells", "--global-map", help="What the global layer knows: "
+                                 "cells (plan around every cell, the paper's setting) or "
+                                 "vessel (plan on the vessel alone, as if the cells were never "
+                                 "imaged; the robot still collides with them and meets them "
+                                 "only through its sensor).")
+REPLAN_EVERY_OPTION = typer.Option(None, "--replan-every", help="Also re-plan from the robot's "
+                                   "position every N control steps (default 0 with static "
+                                   "cells: only when the robot stalls or strays).")
 
 
 def check_executor(backend: Optional[str], workers: Optional[int],
@@ -59,8 +68,11 @@ def check_executor(backend: Optional[str], workers: Optional[int],
 def check_flight(controller: str, max_steps: int, seed: int, movie: bool,
                  out_dir: Optional[Path]) -> None:
     """The options every command that flies a robot through the hierarchy takes."""
-    if controller not in ("policy", "greedy"):
-        fail(f"--controller: expected policy or greedy (got {controller!r})")
+    from planner.local.controllers import CONTROLLERS
+
+    if controller not in CONTROLLERS:
+        fail(f"--controller: expected {', '.join(CONTROLLERS[:-1])} or {CONTROLLERS[-1]} "
+             f"(got {controller!r})")
     if max_steps < 0:
         fail(f"--max-steps: must be >= 0 (got {max_steps})")
     if seed < 0:
@@ -74,6 +86,22 @@ def check_proxy(proxy: str) -> None:
 
     if proxy not in PROXY_RULES:
         fail(f"--proxy: expected {' or '.join(PROXY_RULES)} (got {proxy!r})")
+
+
+def check_global_map(global_map: str) -> None:
+    from planner.hierarchy import GLOBAL_MAPS
+
+    if global_map not in GLOBAL_MAPS:
+        fail(f"--global-map: expected {' or '.join(GLOBAL_MAPS)} (got {global_map!r})")
+
+
+def replan_steps(replan_every: Optional[int]) -> int:
+    """``--replan-every`` as the loop stores it (the default is 0 while cells are static)."""
+    if replan_every is None:
+        return 0
+    if replan_every < 0:
+        fail(f"--replan-every: must be >= 0 (got {replan_every})")
+    return int(replan_every)
 
 
 def parse_vector(text: Optional[str], option: str, size: int = 3) -> Optional[tuple[float, ...]]:
@@ -190,5 +218,5 @@ def progress(transient: bool = True, disable: Optional[bool] = None):
 
 
 # Options shared by several commands, with the help text users see.
-VESSEL_HELP = "Scene file (YAML, SPEC §9): vessel, cells, flow, robot, start, target."
+VESSEL_HELP = "Scene file (YAML, docs/method.md §9): vessel, cells, flow, robot, start, target."
 JSON_HELP = "Print exactly one JSON object on stdout and nothing else there."

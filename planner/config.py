@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import typing
 from dataclasses import dataclass, field, replace
 from enum import Enum
@@ -28,6 +29,7 @@ from pydantic.functional_validators import BeforeValidator
 from typing_extensions import Annotated
 
 from planner.errors import SceneError
+from planner.util.textfile import read_json, read_text
 
 # ---------------------------------------------------------------------------------------------
 # Strict scalar types: YAML happily turns `radius: yes` into True and `radius: "5"` into a
@@ -63,6 +65,18 @@ def _vector3(value: Any) -> tuple[float, float, float]:
     return tuple(_real(v) for v in value)  # type: ignore[return-value]
 
 
+def _text(value: Any) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise ValueError(f"expected a file name, got {value!r}")
+    return value
+
+
+def _cell_list(value: Any) -> Any:
+    if not isinstance(value, (list, tuple)):
+        raise ValueError(f"expected a list of cells, each {{center, axis, scale}}, got {value!r}")
+    return value
+
+
 def _pair(value: Any) -> Any:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise ValueError(f"expected [min, max], got {value!r}")
@@ -74,6 +88,7 @@ Integer = Annotated[int, BeforeValidator(_integer)]
 Boolean = Annotated[bool, BeforeValidator(_boolean)]
 Vector3 = Annotated[tuple[float, float, float], BeforeValidator(_vector3)]
 Pair = Annotated[tuple[Real, Real], BeforeValidator(_pair)]
+Text = Annotated[str, BeforeValidator(_text)]
 
 #: The strict YAML type of each annotation the spec dataclasses use.
 _STRICT_TYPES: dict[Any, Any] = {
@@ -163,12 +178,27 @@ class VesselSpec:
 
 
 @dataclass(frozen=True)
+class CellSpec:
+    """One listed cell (docs/method.md §2), the record ``scene --json`` prints: ``center`` (a),
+    a unit ``axis`` (normalised when the scene is read), ``scale`` s > 0 (8 s across)."""
+
+    center: tuple[float, float, float]
+    axis: tuple[float, float, float]
+    scale: float
+
+    def as_record(self) -> dict:
+        return {"center": list(self.center), "axis": list(self.axis), "scale": self.scale}
+
+
+@dataclass(frozen=True)
 class RbcSpec:
-    """Red-blood-cell population: target volume fraction, scale range, placement seed."""
+    """Red-blood-cell population: placed (volume fraction, scale range, placement seed) or,
+    when ``cells`` is not None, listed (the YAML's ``cells`` or ``file``; nothing is placed)."""
 
     volume_fraction: float = 0.0
     scale: tuple[float, float] = (1.5, 2.0)
     seed: int = 0
+    cells: Optional[tuple[CellSpec, ...]] = None
 
 
 @dataclass(frozen=True)
@@ -230,12 +260,14 @@ class SceneSpec:
     def as_yaml(self) -> dict:
         """The scene as a YAML-ready dict that :func:`parse_scene` reads back to an equal spec."""
         out: dict[str, Any] = {"vessel": self.vessel.as_yaml()}
-        if self.vessel.kind != VesselKind.FREE:
+        if self.vessel.kind != VesselKind.FREE or self.rbc.cells is not None:
             out["rbc"] = {
                 "volume_fraction": self.rbc.volume_fraction,
                 "scale": list(self.rbc.scale),
                 "seed": self.rbc.seed,
             }
+            if self.rbc.cells is not None:  # written out in full: the copy needs no cell file
+                out["rbc"]["cells"] = [c.as_record() for c in self.rbc.cells]
         flow: dict[str, Any] = {"kind": self.flow.kind}
         if self.flow.kind == FlowKind.UNIFORM:
             flow["velocity"] = list(self.flow.velocity)
@@ -256,12 +288,15 @@ class _Block(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-def _yaml_block(spec: type, unset: tuple[str, ...] = (), **types: Any) -> type[_Block]:
+def _yaml_block(spec: type, unset: tuple[str, ...] = (), yaml_only: Optional[dict] = None,
+                **types: Any) -> type[_Block]:
     """The pydantic model of one YAML block: a key per field of the dataclass ``spec``.
 
     Each key has the strict type of its field's annotation (or the one given in ``types``) and
     the field's default, except the keys in ``unset``: those default to None, "not given",
-    because their meaning depends on other keys (the resolver fills them in).
+    because their meaning depends on other keys (the resolver fills them in). ``yaml_only``
+    adds keys that the resolver turns into fields (``rbc.file`` becomes ``cells``), each
+    ``name: (type, default)``.
     """
     hints = typing.get_type_hints(spec)
     keys: dict[str, Any] = {}
@@ -275,6 +310,7 @@ def _yaml_block(spec: type, unset: tuple[str, ...] = (), **types: Any) -> type[_
             keys[f.name] = (kind, ...)
         else:
             keys[f.name] = (kind, f.default)
+    keys.update(yaml_only or {})
     return create_model(f"_{spec.__name__}Block", __base__=_Block, **keys)
 
 
@@ -283,7 +319,12 @@ _VesselBlock = _yaml_block(
     unset=tuple(f.name for f in dataclasses.fields(VesselSpec) if f.name != "kind"),
     kind=Literal[VESSEL_KINDS],
 )
-_RbcBlock = _yaml_block(RbcSpec)
+_CellBlock = _yaml_block(CellSpec)
+_RbcBlock = _yaml_block(
+    RbcSpec,
+    cells=Optional[Annotated[list[_CellBlock], BeforeValidator(_cell_list)]],  # type: ignore
+    yaml_only={"file": (Optional[Text], None)},
+)
 _FlowBlock = _yaml_block(FlowSpec, unset=("velocity", "max_speed"), kind=Literal[FLOW_KINDS])
 _RobotBlock = _yaml_block(RobotSpec)
 
@@ -349,10 +390,11 @@ def _resolve_vessel(block: Any) -> VesselSpec:
     return spec
 
 
-def _resolve_rbc(block: Any, vessel: VesselSpec) -> RbcSpec:
+def _resolve_rbc(block: Any, vessel: VesselSpec, base: Optional[Path] = None) -> RbcSpec:
     if block is None:
         return RbcSpec()
-    spec = RbcSpec(**block.model_dump())
+    given = block.model_dump(exclude={"cells", "file"})
+    spec = RbcSpec(**given)
     if not 0.0 <= spec.volume_fraction < 1.0:
         raise SceneError(
             f"rbc.volume_fraction: must be in [0, 1) (got {spec.volume_fraction:g}); "
@@ -363,11 +405,72 @@ def _resolve_rbc(block: Any, vessel: VesselSpec) -> RbcSpec:
         raise SceneError(f"rbc.scale: expected 0 < min <= max (got [{lo:g}, {hi:g}])")
     if spec.seed < 0:
         raise SceneError(f"rbc.seed: must be >= 0 (got {spec.seed})")
+    if block.cells is not None and block.file is not None:
+        raise SceneError("rbc.file: give the cells either inline (cells) or in a file, not both")
+    listed = block.cells is not None or block.file is not None
+    if listed and spec.volume_fraction > 0:
+        key = "cells" if block.cells is not None else "file"
+        raise SceneError(
+            f"rbc.{key}: listed cells exclude a volume_fraction (got {spec.volume_fraction:g}); "
+            "drop one of the two"
+        )
     if vessel.kind == VesselKind.FREE and spec.volume_fraction > 0:
         raise SceneError(
-            "rbc.volume_fraction: free space holds no cells; use a straight or curved vessel"
+            "rbc.volume_fraction: free space holds no placed cells; use a straight or curved "
+            "vessel, or list the cells (rbc.cells)"
         )
+    if block.cells is not None:
+        records = [c.model_dump() for c in block.cells]
+        return replace(spec, cells=_listed_cells(records, "rbc.cells"))
+    if block.file is not None:
+        return replace(spec, cells=_cells_from_file(block.file, base))
     return spec
+
+
+def _listed_cells(records: list, key: str) -> tuple[CellSpec, ...]:
+    """Check and normalise listed cell records (dicts of center, axis, scale)."""
+    cells = []
+    for i, rec in enumerate(records):
+        where = f"{key}[{i}]"
+        scale = rec["scale"]
+        if scale <= 0:
+            raise SceneError(f"{where}.scale: must be > 0 (got {scale:g})")
+        axis = tuple(float(v) for v in rec["axis"])
+        norm = math.sqrt(sum(v * v for v in axis))
+        if norm == 0 or not math.isfinite(norm):
+            raise SceneError(f"{where}.axis: must be a non-zero vector (got {list(axis)})")
+        # A unit axis (as scene --json prints it) is kept bit for bit, so that the printed
+        # cells read back as the same cells.
+        if abs(norm - 1.0) > 1e-12:
+            axis = tuple(v / norm for v in axis)
+        cells.append(CellSpec(tuple(float(v) for v in rec["center"]), axis,  # type: ignore
+                              float(scale)))
+    return tuple(cells)
+
+
+def _cells_from_file(name: str, base: Optional[Path]) -> tuple[CellSpec, ...]:
+    """The cells of ``rbc.file``: a JSON list of records, or an object with an ``rbcs`` list
+    (the output of ``microbot scene --json``). A relative name is relative to ``base``."""
+    path = Path(name)
+    if not path.is_absolute() and base is not None:
+        path = base / path
+    try:
+        data = read_json(path, "cell file", SceneError)
+    except SceneError as exc:
+        raise SceneError(f"rbc.file: {exc}") from None
+    if isinstance(data, dict) and "rbcs" in data:
+        data = data["rbcs"]
+    if not isinstance(data, list):
+        raise SceneError(f"rbc.file: {path} must hold a list of cells "
+                         "({center, axis, scale} records) or an object with an 'rbcs' list")
+    records = []
+    for i, item in enumerate(data):
+        try:
+            records.append(_CellBlock.model_validate(item).model_dump())
+        except ValidationError as exc:
+            first = exc.errors()[0]
+            raise SceneError(f"{_describe(first, prefix=f'rbc.file[{i}]')} (in {path})") from None
+    return _listed_cells(records, "rbc.file")
 
 
 def _resolve_flow(block: Any, vessel: VesselSpec) -> FlowSpec:
@@ -410,8 +513,15 @@ def _resolve_robot(block: Any) -> RobotSpec:
     return spec
 
 
-def _describe(error: dict) -> str:
-    loc = ".".join(str(p) for p in error["loc"] if not str(p).startswith("function-"))
+def _location(parts: tuple) -> str:
+    """``('rbc', 'cells', 3, 'scale')`` → ``rbc.cells[3].scale`` (other indices keep the dot)."""
+    loc = ".".join(str(p) for p in parts if not str(p).startswith("function-"))
+    return re.sub(r"(^|\.)cells\.(\d+)", r"\1cells[\2]", loc)
+
+
+def _describe(error: dict, prefix: str = "") -> str:
+    loc = _location(error["loc"])
+    loc = f"{prefix}.{loc}" if prefix and loc else (prefix or loc)
     kind = error["type"]
     if kind == "extra_forbidden":
         return f"{loc}: unknown key"
@@ -427,7 +537,7 @@ def _describe(error: dict) -> str:
     return f"{loc}: {message}"
 
 
-def parse_scene(data: Any, source: str = "scene") -> SceneSpec:
+def parse_scene(data: Any, source: str = "scene", base: Optional[str | Path] = None) -> SceneSpec:
     """Validate a scene dict (as loaded from YAML) and fill in every default.
 
     Parameters
@@ -436,6 +546,9 @@ def parse_scene(data: Any, source: str = "scene") -> SceneSpec:
         The parsed YAML document.
     source : str
         Name used in error messages (usually the file path).
+    base : str or Path, optional
+        Folder that a relative ``rbc.file`` is read from (the scene file's; default the
+        working folder).
 
     Raises
     ------
@@ -451,7 +564,7 @@ def parse_scene(data: Any, source: str = "scene") -> SceneSpec:
         raise SceneError(f"{source}: {_describe(first)}") from None
     try:
         vessel = _resolve_vessel(raw.vessel)
-        rbc = _resolve_rbc(raw.rbc, vessel)
+        rbc = _resolve_rbc(raw.rbc, vessel, None if base is None else Path(base))
         flow = _resolve_flow(raw.flow, vessel)
         robot = _resolve_robot(raw.robot)
     except SceneError as exc:
@@ -469,14 +582,7 @@ def parse_scene(data: Any, source: str = "scene") -> SceneSpec:
 def load_scene(path: str | Path) -> SceneSpec:
     """Read and validate a scene YAML file (docs/method.md §9)."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise SceneError(f"{path}: no such scene file") from None
-    except IsADirectoryError:
-        raise SceneError(f"{path}: is a folder, not a scene file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SceneError(f"{path}: cannot be read ({exc.__class__.__name__})") from None
+    text = read_text(path, "scene file", SceneError)
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -486,4 +592,4 @@ def load_scene(path: str | Path) -> SceneSpec:
         raise SceneError(f"{path}: not valid YAML{where}: {problem}") from None
     if data is None:
         raise SceneError(f"{path}: the file is empty; a scene needs at least a 'vessel' block")
-    return parse_scene(data, source=str(path))
+    return parse_scene(data, source=str(path), base=path.parent)

@@ -1,4 +1,5 @@
-"""The hierarchical loop (SPEC §6, §8): plan globally once, then steer locally every step.
+"""The hierarchical loop (docs/method.md §6, §8): plan globally once, then steer locally every
+step.
 
     plan = global shortest path start → target, and the clearance-aware guide
     repeat up to max_steps control steps:
@@ -11,6 +12,11 @@
 The re-plan walks the guide's distance field from the robot's node: no new Dijkstra. The
 robot starts with a random heading drawn from the run's seed, as in the evaluation protocol.
 
+What the global layer knows (docs/method.md §6, ``LoopConfig.global_map``): ``cells`` builds
+the lattice, the guide and the ``sight`` test around every cell; ``vessel`` builds them on the
+vessel alone (:attr:`World.vessel_only`), so the local layer meets each cell only through its
+sensor. The simulator always collides with every cell.
+
 :class:`Flight` is the loop itself, one leg at a time (a guide, a target, an arrival radius);
 :func:`run_hierarchical` flies one leg to the scene's target, the survey
 (:mod:`planner.survey`) one leg per tour waypoint, the free-space studies one leg that holds
@@ -19,6 +25,7 @@ the target for the whole budget.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
@@ -34,7 +41,7 @@ from planner.local.controllers import make_controller
 from planner.local.policy_io import Policy
 from planner.sim.dynamics import RobotState, Simulator
 
-#: Success: within this distance of the final target, a (SPEC §8).
+#: Success: within this distance of the final target, a (docs/method.md §8).
 SUCCESS_RADIUS = 2.0
 
 
@@ -58,22 +65,39 @@ class LoopConfig:
     success_radius: float = SUCCESS_RADIUS
     """a."""
     proxy: str = "sight"
-    """How the proxy target is chosen along the guide. ``lookahead``: SPEC §6 / the SI, the
-    first remaining path point at least ℓ from the robot. ``sight`` (default): the same, but
-    when a cell or the wall stands between the robot and that point, the farthest path point
-    before it that the robot reaches in a straight line. A proxy hidden behind a cell pins a
-    robot against it (greedy and policy alike); on the straight and curved suites with 10 %
-    cells ``sight`` turned every failed run into an arrival and cut collisions 7–16×."""
+    """How the proxy target is chosen along the guide. ``lookahead``: docs/method.md §6 / the
+    SI, the first remaining path point at least ℓ from the robot. ``sight`` (default): the
+    same, but when a cell or the wall stands between the robot and that point, the farthest
+    path point before it that the robot reaches in a straight line, judged by what the global
+    layer knows (:attr:`global_map`). A proxy hidden behind a cell pins a robot against it
+    (greedy and policy alike); on the straight and curved suites with 10 % cells ``sight``
+    turned every failed run into an arrival and cut collisions 7–16×."""
+    global_map: str = "cells"
+    """What the global layer knows (docs/method.md §6): ``cells`` (the paper's setting) plans
+    around every cell; ``vessel`` plans on the vessel alone, as if the cells were never
+    imaged. The ``sight`` test is judged by the same map."""
+    replan_every: int = 0
+    """Also re-plan from the robot's position every this many control steps (0: only when it
+    stalls or strays). With static cells and ``global_map: cells`` a periodic re-plan walks
+    the same distance field, so it mostly re-draws the same guide."""
+
+    def known_world(self, world: World) -> World:
+        """The world the global layer plans in: ``world`` itself, or its vessel alone."""
+        if self.global_map not in GLOBAL_MAPS:
+            raise ValueError(f"global_map must be one of {', '.join(GLOBAL_MAPS)} "
+                             f"(got {self.global_map!r})")
+        return world if self.global_map == "cells" else world.vessel_only
 
     def proxies(self, world: World, guide) -> ProxyWaypoints:
         """The proxy-target generator along ``guide`` under this configuration.
 
+        ``world`` is the real world (the ``sight`` test looks at :meth:`known_world` of it);
         ``guide`` is a :class:`GlobalPlan` (its guide is followed) or a path, shape (K, 3), a.
         """
         if self.proxy not in PROXY_RULES:
             raise ValueError(f"proxy must be one of {', '.join(PROXY_RULES)} "
                              f"(got {self.proxy!r})")
-        clear = world.feasible if self.proxy == "sight" else None
+        clear = self.known_world(world).feasible if self.proxy == "sight" else None
         if isinstance(guide, GlobalPlan):
             return guide.waypoints(self.lookahead, clear=clear)
         return ProxyWaypoints(guide, self.lookahead, clear=clear)
@@ -81,6 +105,8 @@ class LoopConfig:
 
 #: Proxy-target rules of :class:`LoopConfig`.
 PROXY_RULES = ("sight", "lookahead")
+#: What the global layer may know (:attr:`LoopConfig.global_map`).
+GLOBAL_MAPS = ("cells", "vessel")
 
 
 @dataclass
@@ -102,7 +128,7 @@ class RunRecord:
 
 @dataclass
 class RunResult:
-    """The outcome of one hierarchical run (SPEC §9 ``plan`` keys and more)."""
+    """The outcome of one hierarchical run (docs/method.md §9 ``plan`` keys and more)."""
 
     reached: bool
     steps: int
@@ -116,6 +142,10 @@ class RunResult:
     trajectory_length: float
     controller: str
     plan: GlobalPlan = field(repr=False)
+    turn_per_step: Optional[float] = None
+    """Mean angle between consecutive headings p, rad (None before the first step)."""
+    pushes: int = 0
+    """Times a moving cell carried the robot along (0 while cells are static)."""
     record: Optional[RunRecord] = field(default=None, repr=False)
 
     def summary(self) -> dict:
@@ -131,6 +161,8 @@ class RunResult:
             "replans": self.replans,
             "trajectory_length": self.trajectory_length,
             "controller": self.controller,
+            "turn_per_step": self.turn_per_step,
+            "pushes": self.pushes,
         }
 
 
@@ -157,7 +189,7 @@ class Flight:
         Robot and flow (start and target are not used: every leg names its own).
     start : array_like, shape (3,)
         Initial robot centre, a (a feasible point or a lattice node).
-    controller : {'policy', 'greedy'}
+    controller : {'policy', 'greedy', 'potential'}
     policy : Policy, optional
         Defaults to the shipped policy.
     seed : int
@@ -177,6 +209,10 @@ class Flight:
     replans : int
     travelled : float
         Length of the trajectory, a.
+    turned : float
+        Sum over control steps of the angle between the headings before and after, rad.
+    pushes : int
+        Times a moving cell carried the robot (always 0: the cells are static).
     record : RunRecord or None
         Row k is after control step k; row 0 the start (written by the first :meth:`follow`).
     """
@@ -197,7 +233,14 @@ class Flight:
         self.steps = 0
         self.replans = 0
         self.travelled = 0.0
+        self.turned = 0.0
+        self.pushes = 0
         self.proxy = self.position.copy()
+
+    @property
+    def turn_per_step(self) -> Optional[float]:
+        """Mean angle between consecutive headings, rad: how much the robot weaves."""
+        return self.turned / self.steps if self.steps else None
 
     @property
     def position(self) -> np.ndarray:
@@ -261,18 +304,23 @@ class Flight:
         budget = self.steps + max(int(max_steps), 0)
         while (arrived is None or hold) and self.steps < budget:
             before = self.position.copy()
+            heading = self.state.orientations[0].copy()
             action = self.ctrl.act(self.state.positions, self.state.orientations,
                                    self.proxy[None])
             self.sim.step(self.state, action, self.rng)
             self.steps += 1
             self.travelled += float(np.linalg.norm(self.position - before))
+            cos = float(np.dot(heading, self.state.orientations[0]))
+            self.turned += math.acos(min(1.0, max(-1.0, cos)))
             inside = self.distance(target) <= radius
             if inside and arrived is None:
                 arrived = self.steps
             replanned = False
             if not inside or hold:
                 self.proxy = waypoints.update(self.position)
-                if arrived is None and (waypoints.stalled(loop.stall_steps, loop.stall_advance)
+                periodic = loop.replan_every > 0 and self.steps % loop.replan_every == 0
+                if arrived is None and (periodic
+                                        or waypoints.stalled(loop.stall_steps, loop.stall_advance)
                                         or waypoints.strayed(loop.stray_distance)):
                     try:
                         waypoints.replace_path(replan(self.position.copy()))
@@ -306,16 +354,17 @@ def run_hierarchical(
     world : World
     scene : SceneSpec
         Robot, flow, start and target.
-    controller : {'policy', 'greedy'}
+    controller : {'policy', 'greedy', 'potential'}
     policy : Policy, optional
         Defaults to the shipped policy.
     seed : int
         Seeds the initial heading and the Brownian noise: same seed, same trajectory.
     loop : LoopConfig, optional
     planner : GlobalPlanner, optional
-        Reuse a lattice built for this world (evaluation runs both controllers on one).
+        Reuse a lattice built for ``loop.known_world(world)`` (evaluation runs every
+        controller on one).
     plan : GlobalPlan, optional
-        Reuse a plan for exactly this start and target.
+        Reuse a plan for exactly this start and target, made on ``loop.known_world(world)``.
     record : bool
         Keep the per-step record (for files and pictures).
     on_step : callable, optional
@@ -329,7 +378,7 @@ def run_hierarchical(
     loop = loop or LoopConfig()
     if plan is None:
         if planner is None:
-            planner = GlobalPlanner.build(world, loop.spacing,
+            planner = GlobalPlanner.build(loop.known_world(world), loop.spacing,
                                           endpoints=(scene.start, scene.target))
         plan = planner.plan(scene.start, scene.target, guide=True, lookahead=loop.lookahead)
     target = np.asarray(scene.target, dtype=float)
@@ -355,4 +404,6 @@ def run_hierarchical(
         controller=controller,
         plan=plan,
         record=flight.record,
+        turn_per_step=flight.turn_per_step,
+        pushes=flight.pushes,
     )

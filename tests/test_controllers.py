@@ -78,3 +78,93 @@ def test_policy_controller_applies_the_mapping():
     assert np.allclose(flowing.act(pos, ori, targets), np.clip(2 * base, -1, 1), atol=1e-6)
     passive = PolicyController(policy, Simulator(world, RobotSpec(v_sp=0.0)))
     assert np.allclose(passive.act(pos, ori, targets), 0)
+
+
+# --- shared steering and the potential-field baseline ----------------------------------------
+
+
+def test_one_steering_module_serves_every_controller():
+    import planner.local.controllers as controllers
+    import planner.local.potential as potential
+    import planner.local.steering as steering
+
+    assert controllers.effective_direction is steering.effective_direction
+    assert controllers.map_actions is steering.map_actions
+    assert potential.effective_direction is steering.effective_direction
+    assert potential.turn_toward is steering.turn_toward is controllers.turn_toward
+    assert controllers.CONTROLLERS == ("policy", "greedy", "potential")
+
+
+def _sim_with_cells(cells=None, robot=None):
+    from planner.geometry.rbc import Cells
+
+    if cells is not None:
+        cells = Cells(*(np.asarray(a, dtype=float) for a in cells))
+    return Simulator(World.build(VesselSpec("free"), cells), robot or RobotSpec())
+
+
+def test_potential_with_nothing_in_sight_is_greedy(rng):
+    from planner.local.controllers import make_controller
+    from planner.local.potential import PotentialController
+
+    sim = _sim_with_cells()
+    pot = make_controller("potential", sim)
+    assert isinstance(pot, PotentialController) and pot.sensor.rule == "feasible"
+    pos = rng.normal(size=(6, 3)) * 5
+    ori = rng.normal(size=(6, 3))
+    ori /= np.linalg.norm(ori, axis=1, keepdims=True)
+    targets = rng.normal(size=(6, 3)) * 20
+    # The same turn (to rounding: the field normalises the target offset first).
+    assert np.allclose(pot.act(pos, ori, targets), GreedyController(sim).act(pos, ori, targets),
+                       rtol=0, atol=1e-12)
+    passive = PotentialController(_sim_with_cells(robot=RobotSpec(v_sp=0.0)))
+    assert np.allclose(passive.act(pos, ori, targets), 0)
+
+
+def test_potential_turns_away_from_a_cell_ahead_and_never_back():
+    """A cell (face-on, scale 2) 4 a ahead, its centre 5 a to the +e1 side: greedy flies on at
+    the target straight behind it; the potential field turns toward −e1, the near rim, and
+    the turn has no backward part (the push along the heading is dropped)."""
+    from planner.local.potential import PotentialController
+
+    p = np.array([[0.0, 0.0, 1.0]])
+    e1 = np.array([0.0, 1.0, 0.0])  # the frame of p = +z (planner.sim.frame)
+    sim = _sim_with_cells(([[0.0, 5.0, 4.0]], [[0.0, 0.0, 1.0]], [2.0]))
+    target = np.array([[0.0, 0.0, 30.0]])
+    greedy = GreedyController(sim).act(np.zeros((1, 3)), p, target)
+    pot = PotentialController(sim)
+    action = pot.act(np.zeros((1, 3)), p, target)
+    assert np.allclose(greedy, 0)
+    # Toward −e1 only (gently: at ρ_0 = 6.5 a the rim voxels 5 a aside barely repel).
+    assert action[0, 0] < -5e-3 and abs(action[0, 1]) < 1e-9
+    d = pot.desired_local(pot.sensor.images(np.zeros((1, 3)), p),
+                          np.array([[30.0, 0.0, 0.0]]))
+    assert d[0, 0] == pytest.approx(1.0)  # the forward part is the attraction's alone
+    from planner.sim.frame import local_frame
+
+    assert np.allclose(local_frame(p[0])[0], e1)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_cell_on_the_line_pins_greedy_and_the_potential_field_goes_round(seed):
+    """Free space, --global-map vessel: the guide runs straight through a listed cell (tilted,
+    4 a off the line, still covering it). Greedy is pinned against it for the whole budget; the
+    potential field turns off the line within a few steps and arrives."""
+    from planner.config import CellSpec, RbcSpec, SceneSpec
+    from planner.hierarchy import LoopConfig, run_hierarchical
+
+    axis = np.array([0.3, 0.0, 1.0]) / np.linalg.norm([0.3, 0.0, 1.0])
+    scene = SceneSpec(VesselSpec("free"),
+                      rbc=RbcSpec(cells=(CellSpec((4.0, 0.0, 12.0), tuple(axis), 2.0),)),
+                      start=(0.0, 0.0, 0.0), target=(0.0, 0.0, 24.0))
+    world = World.from_scene(scene)
+    assert not world.feasible(np.array([[0.0, 0.0, 12.0]]))[0]  # the line is blocked
+    loop = LoopConfig(max_steps=100, global_map="vessel")
+    greedy = run_hierarchical(world, scene, "greedy", seed=seed, loop=loop)
+    assert not greedy.reached and greedy.collisions > 1000
+    assert greedy.plan.length == pytest.approx(24.0)  # the global layer never saw the cell
+    pot = run_hierarchical(world, scene, "potential", seed=seed, loop=loop)
+    assert pot.reached and pot.steps < 60 and pot.collisions < greedy.collisions / 5
+    # It left the line on the near rim's side (−x) before passing the cell.
+    track = np.asarray(pot.record.position)
+    assert track[track[:, 2] < 14, 0].min() < -3.0

@@ -8,6 +8,7 @@ The default run uses the fast profile; the long one is run by hand:
 
 from __future__ import annotations
 
+import json
 import os
 
 import yaml
@@ -38,6 +39,29 @@ number = st.one_of(st.integers(-100, 1000), st.floats(-100, 1000), junk)
 vec = st.one_of(st.lists(st.floats(-100, 600, allow_nan=False), min_size=3, max_size=3),
                 junk)
 
+# Listed cells (docs/method.md §2 "Explicit cells"): records near-valid or broken, inline or in
+# a file that exists, is missing, is corrupt or wraps them as `scene --json` prints them.
+cell_record = st.fixed_dictionaries(
+    {}, optional={"center": vec, "axis": st.one_of(vec, st.just([0, 0, 0])),
+                  "scale": st.one_of(st.floats(-1, 3), junk), "colour": junk})
+cell_list = st.one_of(st.lists(cell_record, max_size=4), junk)
+CELL_FILES = {
+    "cells.json": json.dumps([{"center": [0, 0, 10], "axis": [0, 0, 1], "scale": 1.5}]),
+    "wrapped.json": json.dumps({"kind": "free", "rbcs": [
+        {"center": [0, 0, 10], "axis": [1, 0, 0], "scale": 2.0},
+        {"center": [1, 0, 10], "axis": [0, 0, 2], "scale": 1.5}]}),
+    "corrupt.json": "[{\"center\": [0, 0",
+    "bad-record.json": json.dumps([{"center": [0, 0, 10], "axis": [0, 0, 0], "scale": 1}]),
+    "not-a-list.json": json.dumps({"cells": 3}),
+}
+cell_file = st.one_of(st.sampled_from(sorted(CELL_FILES) + ["missing.json", "."]), junk)
+
+
+def write_cell_files(folder) -> None:
+    for name, text in CELL_FILES.items():
+        (folder / name).write_text(text)
+
+
 vessel = st.fixed_dictionaries(
     {"kind": st.one_of(st.sampled_from(["free", "straight", "curved"]), junk)},
     optional={k: number for k in ("radius", "length", "k1", "k2", "r0", "r1", "r_avg",
@@ -49,7 +73,7 @@ scene_dict = st.fixed_dictionaries(
         "rbc": st.one_of(st.fixed_dictionaries({}, optional={
             "volume_fraction": st.one_of(st.floats(-0.5, 1.5), junk),
             "scale": st.one_of(st.lists(st.floats(0, 3), min_size=2, max_size=2), junk),
-            "seed": number, "colour": junk}), junk),
+            "seed": number, "colour": junk, "cells": cell_list, "file": cell_file}), junk),
         "flow": st.one_of(st.fixed_dictionaries({}, optional={
             "kind": st.one_of(st.sampled_from(["none", "uniform", "poiseuille"]), junk),
             "velocity": vec, "max_speed": number}), junk),
@@ -61,18 +85,25 @@ scene_dict = st.fixed_dictionaries(
 )
 
 
-@given(scene_dict)
-def test_parse_scene_accepts_or_names_the_key(data):
+@given(data=scene_dict)
+def test_parse_scene_accepts_or_names_the_key(tmp_path_factory, data):
+    folder = tmp_path_factory.getbasetemp() / "fuzz-cells"
+    if not folder.exists():
+        folder.mkdir()
+        write_cell_files(folder)
     try:
-        spec = parse_scene(data, source="fuzz.yaml")
+        spec = parse_scene(data, source="fuzz.yaml", base=folder)
     except SceneError as exc:
         event("rejected")
         message = str(exc)
         assert message.startswith("fuzz.yaml: ") and "\n" not in message
         return
-    event("accepted")
+    event("accepted" + (" with listed cells" if spec.rbc.cells else ""))
     assert isinstance(spec, SceneSpec)
     assert spec.robot.substeps > 0 and spec.robot.control_dt > 0 and spec.robot.r_vw > 0
+    for cell in spec.rbc.cells or ():
+        assert cell.scale > 0 and abs(sum(v * v for v in cell.axis) - 1) < 1e-9
+    assert spec.rbc.cells is None or spec.rbc.volume_fraction == 0
 
 
 def mostly(valid, invalid):
@@ -87,9 +118,20 @@ small_vessel = st.fixed_dictionaries({
     "length": mostly(st.floats(20, 60), st.one_of(st.floats(-5, 20), junk)),
     "r_avg": st.floats(0, 14), "r0": st.floats(-2, 8), "r1": st.floats(0, 10),
 })
+small_cell = st.fixed_dictionaries({
+    "center": mostly(st.tuples(st.floats(-6, 6), st.floats(-6, 6), st.floats(0, 60)).map(list),
+                     st.lists(st.floats(-40, 100), min_size=3, max_size=3)),
+    "axis": mostly(st.lists(st.floats(-1, 1), min_size=3, max_size=3), st.just([0, 0, 0])),
+    "scale": mostly(st.floats(0.5, 2.5), st.floats(-1, 0)),
+})
+small_rbc = st.one_of(
+    st.fixed_dictionaries({"volume_fraction": mostly(st.floats(0, 0.12), junk)},
+                          optional={"seed": st.integers(0, 5)}),
+    st.fixed_dictionaries({"cells": st.lists(small_cell, max_size=3)}),
+    st.fixed_dictionaries({"file": cell_file}),
+)
 small_scene = st.fixed_dictionaries({"vessel": small_vessel}, optional={
-    "rbc": st.fixed_dictionaries({"volume_fraction": mostly(st.floats(0, 0.12), junk)},
-                                 optional={"seed": st.integers(0, 5)}),
+    "rbc": small_rbc,
     "robot": st.fixed_dictionaries({}, optional={"v_sp": mostly(st.floats(0, 200),
                                                                 st.floats(-10, 0)),
                                                  "substeps": mostly(st.integers(1, 50),
@@ -110,14 +152,17 @@ coordinate = mostly(
 @given(small_scene, st.integers(-3, 6), coordinate, st.sampled_from(["scene", "simulate"]))
 def test_cli_succeeds_or_exits_2(tmp_path_factory, data, steps, start, command):
     # tmp_path_factory, not tmp_path: one folder per example, all under pytest's base temp.
-    path = tmp_path_factory.mktemp("fuzz") / "scene.yaml"
+    folder = tmp_path_factory.mktemp("fuzz")
+    write_cell_files(folder)
+    path = folder / "scene.yaml"
     path.write_text(yaml.safe_dump(data))
     args = [command, "--vessel", str(path), "--json"]
     if command == "simulate":
         args += ["--steps", str(steps), "--start", start]
     res = runner.invoke(app, args)
     assert res.exit_code in (0, 2), (args, data, res.output, res.exception)
-    event(f"{command}: exit {res.exit_code}")
+    listed = isinstance(data.get("rbc"), dict) and set(data["rbc"]) & {"cells", "file"}
+    event(f"{command}: exit {res.exit_code}" + (" (listed cells)" if listed else ""))
     assert "Traceback" not in res.stderr
     if res.exit_code == 2:
         assert res.stdout == "" and len(res.stderr.strip().splitlines()) == 1

@@ -46,7 +46,7 @@ def test_greedy_reaches_the_far_end_with_advancing_proxies(tmp_path, scene, prox
     ahead = np.linalg.norm(targets - robot, axis=1)
     far = np.linalg.norm(robot - robot[-1], axis=1) > 20  # before the final approach
     assert np.median(ahead[far]) >= 11.9  # one look-ahead (12 a) ahead
-    if proxy == "lookahead":  # SPEC §6: the proxy only moves ahead along the vessel
+    if proxy == "lookahead":  # docs/method.md §6: the proxy only moves ahead along the vessel
         assert np.all(np.diff(proxy_z) >= -1e-9)
         assert ahead[far].min() >= 12.0 - 1e-6
     else:  # the wall of a bend may hide the point ℓ ahead: a nearer one, never far back
@@ -140,3 +140,105 @@ def test_a_replan_that_fails_keeps_the_old_guide(empty_vessel):
     assert arrived is not None and asked  # asked, refused, and the robot flew on
     assert flight.replans == 0 and not any(flight.record.replans)
     assert np.array_equal(waypoints.path, guide)
+
+
+# --- what the global layer knows, periodic re-plans, turn per step (issue 11) ----------------
+
+BLOCKED = {"vessel": {"kind": "straight", "radius": 10, "length": 60},
+           "rbc": {"cells": [{"center": [0.0, 0.0, 30.0], "axis": [0.0, 0.0, 1.0],
+                              "scale": 1.5}]}}
+
+
+@pytest.fixture(scope="module")
+def blocked_vessel():
+    from planner.config import parse_scene
+
+    spec = parse_scene(BLOCKED)
+    return spec, World.from_scene(spec)
+
+
+def test_the_vessel_map_plans_through_the_cells_and_the_robot_still_meets_them(blocked_vessel):
+    """--global-map vessel: the lattice, the guide and the sight test ignore the cell on the
+    axis (the path is the straight axis), while the simulator still collides with it."""
+    from planner.hierarchy import LoopConfig, run_hierarchical
+
+    spec, world = blocked_vessel
+    known = LoopConfig(global_map="vessel").known_world(world)
+    assert len(known.cells) == 0 and known.vessel is world.vessel
+    assert LoopConfig().known_world(world) is world
+    assert world.vessel_only is known  # built once
+    through = run_hierarchical(world, spec, "greedy", seed=0,
+                               loop=LoopConfig(max_steps=60, global_map="vessel"))
+    around = run_hierarchical(world, spec, "greedy", seed=0, loop=LoopConfig(max_steps=60))
+    assert through.path_length == pytest.approx(58.0)
+    assert around.path_length > 58.5
+    # The guide points handed over lie on the axis (re-plans start from the robot, a little
+    # off it), behind the cell too, where no sight line from the robot's side runs.
+    proxies = np.asarray(through.record.proxy)
+    assert np.abs(proxies[:, :2]).max() < 0.5 and proxies[:, 2].max() > 33.0
+    assert not world.feasible(np.array([[0.0, 0.0, 30.0]]))[0]
+    assert through.collisions > around.collisions  # it ran into what it was not told of
+    with pytest.raises(ValueError, match="global_map"):
+        LoopConfig(global_map="none").known_world(world)
+
+
+def test_sight_proxies_are_judged_by_the_map_the_global_layer_has(blocked_vessel):
+    from planner.global_planner.planner import GlobalPlanner
+    from planner.hierarchy import LoopConfig
+
+    spec, world = blocked_vessel
+    loop = LoopConfig(global_map="vessel")
+    plan = GlobalPlanner.build(loop.known_world(world), 1.0).plan((0, 0, 20.0), spec.target)
+    robot = np.array([0.0, 0.0, 20.0])
+    seen_by_vessel = loop.proxies(world, plan).update(robot)
+    seen_by_cells = LoopConfig().proxies(world, plan).update(robot)
+    assert seen_by_vessel[2] == pytest.approx(32.0)  # ℓ = 12 ahead, through the cell
+    assert seen_by_cells[2] < 28.3  # the cell (its robot-sized face at z = 28.25) hides it
+
+
+def test_replan_every_n_steps(empty_vessel):
+    from planner.hierarchy import LoopConfig, run_hierarchical
+
+    spec, world = empty_vessel
+    result = run_hierarchical(world, spec, "greedy", seed=1,
+                              loop=LoopConfig(max_steps=300, replan_every=7))
+    assert result.reached
+    replanned = np.flatnonzero(result.record.replans)
+    assert np.array_equal(replanned, np.arange(7, result.steps, 7))
+    assert result.replans == len(replanned)
+    # Re-planning from where the robot is in an empty vessel changes where it is sent little.
+    calm = run_hierarchical(world, spec, "greedy", seed=1, loop=LoopConfig(max_steps=300))
+    assert calm.replans == 0 and abs(calm.steps - result.steps) <= 3
+
+
+def test_turn_per_step_is_the_mean_angle_between_consecutive_headings(empty_vessel):
+    from planner.hierarchy import LoopConfig, run_hierarchical
+
+    spec, world = empty_vessel
+    result = run_hierarchical(world, spec, "greedy", seed=4, loop=LoopConfig(max_steps=300))
+    p = np.asarray(result.record.orientation)
+    angles = np.arccos(np.clip((p[1:] * p[:-1]).sum(axis=1), -1, 1))
+    assert result.turn_per_step == pytest.approx(angles.mean(), rel=1e-12)
+    assert result.summary()["turn_per_step"] == result.turn_per_step
+    assert result.summary()["pushes"] == result.pushes == 0
+
+
+def test_plan_cli_takes_the_global_map_and_reports_turns(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump(BLOCKED))
+    outs = {}
+    for gm in ("cells", "vessel"):
+        res = runner.invoke(app, ["plan", "--vessel", str(path), "--controller", "greedy",
+                                  "--global-map", gm, "--replan-every", "0", "--max-steps",
+                                  "80", "--json"])
+        assert res.exit_code == 0, res.output
+        outs[gm] = json.loads(res.stdout)
+        assert outs[gm]["turn_per_step"] > 0 and outs[gm]["pushes"] == 0
+    assert outs["vessel"]["path_length"] == pytest.approx(58.0)
+    assert outs["cells"]["path_length"] > outs["vessel"]["path_length"]
+    for args, words in [(["--global-map", "map"], "--global-map: expected cells or vessel"),
+                        (["--replan-every", "-1"], "--replan-every: must be >= 0"),
+                        (["--controller", "blind"], "--controller: expected policy, greedy or "
+                                                    "potential")]:
+        res = runner.invoke(app, ["plan", "--vessel", str(path), "--json"] + args)
+        assert res.exit_code == 2 and words in res.stderr and res.stdout == "", res.output

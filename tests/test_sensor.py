@@ -81,3 +81,55 @@ def test_goal_vector_frame_clipping_and_scaling():
     assert np.allclose(np.linalg.norm(far[:, :3], axis=1), 1)  # clipped to the reach
     assert np.allclose(far[1, :3], [0, 0, 1])  # +z is e2 for p = +x
     assert sensor.reach == pytest.approx(13.75)
+
+
+# --- the "feasible" voxel rule (docs/method.md §3) --------------------------------------------
+
+
+def test_feasible_rule_shows_where_the_robot_centre_cannot_be(crowded_world):
+    sensor = Sensor(crowded_world, rule="feasible")
+    pos = np.array([[3.0, -4.0, 30.0], [0.0, 0.0, 2.0], [20.0, 0.0, 50.0]])
+    p = np.array([[0.3, 0.4, np.sqrt(0.75)], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    images = sensor.images(pos, p)
+    for n in range(len(pos)):
+        centres = sensor.voxel_centers(pos[n], p[n])
+        assert np.array_equal(images[n].astype(bool), ~crowded_world.feasible(centres))
+        assert np.array_equal(images[n].astype(bool), sensor.blocked(centres))
+    # It holds the first rule's voxels and more: every cell is 1 a fatter, the wall 1 a nearer.
+    first = Sensor(crowded_world).images(pos, p)
+    assert np.all(images >= first) and images.sum() > first.sum()
+
+
+def test_a_face_on_cell_between_voxel_centres_shows_only_under_the_feasible_rule():
+    """A face-on cell of scale 1.5 is 1.5 a thick at its centre: placed halfway between two
+    voxel planes (1.25 a from each), the first rule sees nothing of its middle; the robot's
+    collision shape is 1 a thicker all round, and the feasible rule shows it."""
+    r = np.zeros(3)
+    p = np.array([1.0, 0.0, 0.0])
+    world = _world_with_cell(r + 6.25 * p, axis=p, scale=1.5)
+    cells_rule = Sensor(world).images(r[None], p[None])[0]
+    feasible_rule = Sensor(world, rule="feasible").images(r[None], p[None])[0]
+    assert cells_rule[:, 5, 5].sum() == 0  # straight ahead looks clear
+    assert feasible_rule[7, 5, 5] == 1 and feasible_rule[8, 5, 5] == 1  # x = 5 and 7.5 a
+
+
+def test_feasible_rule_keeps_the_wall_clearance_and_the_ends():
+    world = World.build(VesselSpec("straight", radius=10, length=100))
+    sensor = Sensor(world, rule="feasible")
+    img = sensor.images(np.array([[6.0, 0.0, 50.0]]), np.array([[1.0, 0.0, 0.0]]))[0]
+    # x = 6 + 2.5 i: 8.5 is within the 9 a a robot centre may reach, 11 beyond it.
+    assert img[5 + 1, 5, 5] == 0 and img[5 + 2, 5, 5] == 1
+    img = sensor.images(np.array([[0.0, 0.0, 97.0]]), np.array([[0.0, 0.0, 1.0]]))[0]
+    # z = 97 + 2.5 i: 99.5 is past L - 1 = 99 (the first rule marks only beyond z = 100).
+    assert img[5, 5, 5] == 0 and img[6, 5, 5] == 1
+    assert Sensor(world).images(np.array([[0.0, 0.0, 97.0]]),
+                                np.array([[0.0, 0.0, 1.0]]))[0][6, 5, 5] == 0
+
+
+def test_the_default_rule_is_the_one_the_shipped_policy_was_trained_on(crowded_world):
+    from planner.sim.sensor import DEFAULT_RULE, SENSOR_RULES
+
+    assert DEFAULT_RULE == "cells" and SENSOR_RULES == ("cells", "feasible")
+    assert Sensor(crowded_world).rule == "cells"
+    with pytest.raises(ValueError, match="sensor rule"):
+        Sensor(crowded_world, rule="inflated")

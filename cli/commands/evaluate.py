@@ -1,4 +1,4 @@
-"""`microbot evaluate`: the evaluation suites of SPEC §8, policy against greedy."""
+"""`microbot evaluate`: the evaluation suites of docs/method.md §8, policy against greedy."""
 
 from __future__ import annotations
 
@@ -7,19 +7,31 @@ from typing import List, Optional
 
 import typer
 
-from cli.common import (EXECUTOR_HELP, JSON_HELP, MODEL_OPTION, PROXY_OPTION,
-                        RAY_ADDRESS_OPTION, WORKERS_OPTION, check_executor, check_proxy,
-                        check_writable_dir, command, emit, fail, out, progress)
+from cli.common import (EXECUTOR_HELP, GLOBAL_MAP_OPTION, JSON_HELP, MODEL_OPTION, PROXY_OPTION,
+                        RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION, WORKERS_OPTION,
+                        check_executor, check_global_map, check_proxy, check_writable_dir,
+                        command, emit, fail, out, progress, replan_steps)
+
+#: ``--controller`` choices and the controllers each one flies.
+CONTROLLER_SETS = {
+    "policy": ("policy",),
+    "greedy": ("greedy",),
+    "potential": ("potential",),
+    "both": ("policy", "greedy"),
+    "all": ("policy", "greedy", "potential"),
+}
 
 
 @command
 def evaluate(
     suite: Optional[List[str]] = typer.Option(
         None, "--suite", help="Suite to run (repeatable): free-8, free-flow, free-ratio, "
-        "straight, curved, vessel-flow. Default: all."),
+        "straight, curved, vessel-flow, and the sensing suites occluded, blind, lookahead. "
+        "Default: all."),
     seeds: Optional[int] = typer.Option(None, "--seeds", help="Runs per configuration "
                                         "(default: the protocol's 5, 10 or 20)."),
-    controller: str = typer.Option("both", "--controller", help="policy, greedy or both."),
+    controller: str = typer.Option("both", "--controller", help="policy, greedy, potential, "
+                                   "both (policy and greedy) or all (the three)."),
     model: Optional[Path] = MODEL_OPTION,
     spacing: float = typer.Option(1.0, "--spacing", help="Lattice spacing h of the global "
                                   "layer, a."),
@@ -38,7 +50,11 @@ def evaluate(
     seed: int = typer.Option(0, "--seed", help="--study: seeds the pairs, flows and runs."),
     max_steps: Optional[int] = typer.Option(None, "--max-steps", help="--study: step budget "
                                             "per run (default fig6 500, s4 200, s5 500)."),
-    proxy: str = PROXY_OPTION,
+    proxy: str = typer.Option("sight", "--proxy", help=PROXY_OPTION.help + " The suite "
+                              "lookahead always flies lookahead."),
+    global_map: str = typer.Option("cells", "--global-map", help=GLOBAL_MAP_OPTION.help +
+                                   " The suites occluded and blind always plan on the vessel."),
+    replan_every: Optional[int] = REPLAN_EVERY_OPTION,
     backend: str = typer.Option("serial", "--backend", help=EXECUTOR_HELP),
     workers: Optional[int] = WORKERS_OPTION,
     ray_address: Optional[str] = RAY_ADDRESS_OPTION,
@@ -49,16 +65,23 @@ def evaluate(
     controller.
 
     Every case rebuilds its scene from its seed (cell layout seed 1000 + i, noise seed i), so
-    runs are reproducible; both controllers fly the same scenes and plans.
+    runs are reproducible; every controller flies the same scenes and plans. Each row also
+    gives turn_per_step (mean angle between consecutive headings, rad) and pushes per run.
     """
     from planner.evaluation.runner import evaluate_cases, summarise, write_rows
     from planner.evaluation.suites import SUITES
 
-    if controller not in ("policy", "greedy", "both"):
-        fail(f"--controller: expected policy, greedy or both (got {controller!r})")
+    if controller not in CONTROLLER_SETS:
+        fail(f"--controller: expected policy, greedy, potential, both or all "
+             f"(got {controller!r})")
     if study is not None or vessel is not None:
         if proxy != "sight":
             fail("--proxy: the studies fly the default proxy rule (sight); drop --proxy")
+        if global_map != "cells":
+            fail("--global-map: the studies plan around the cells (cells); drop --global-map")
+        if replan_every is not None:
+            fail("--replan-every: the studies re-plan only when the robot stalls or strays; "
+                 "drop --replan-every")
         return _study(study, suite, seeds, controller, model, spacing, out_dir, pairs, vessel,
                       seed, max_steps, as_json)
     names = list(suite) if suite else list(SUITES)
@@ -71,8 +94,10 @@ def evaluate(
     if spacing <= 0:
         fail(f"--spacing: must be > 0 (got {spacing})")
     check_proxy(proxy)
+    check_global_map(global_map)
+    replans = replan_steps(replan_every)
     check_writable_dir(out_dir)
-    controllers = ("policy", "greedy") if controller == "both" else (controller,)
+    controllers = CONTROLLER_SETS[controller]
     if "policy" in controllers:
         from planner.local.policy_io import load_policy
 
@@ -82,7 +107,8 @@ def evaluate(
         task = bar.add_task("evaluating", total=len(cases))
         rows = evaluate_cases(cases, controllers, str(model) if model else None, spacing,
                               on_result=lambda _: bar.advance(task), backend=backend,
-                              workers=workers, ray_address=ray_address, proxy=proxy)
+                              workers=workers, ray_address=ray_address, proxy=proxy,
+                              global_map=global_map, replan_every=replans)
     result = {"suites": summarise(rows)}
     if out_dir is not None:
         import json
@@ -124,7 +150,7 @@ def _study(study, suite, seeds, controller, model, spacing, out_dir, pairs, vess
     if vessel is not None and study != "fig6":
         fail(f"--vessel: --study {study} runs in free space; only fig6 takes a vessel")
     check_writable_dir(out_dir)
-    controllers = ("policy", "greedy") if controller == "both" else (controller,)
+    controllers = CONTROLLER_SETS[controller]
     policy = None
     if "policy" in controllers:
         from planner.local.policy_io import load_policy
@@ -226,13 +252,15 @@ def _render(r: dict) -> None:
     t = Table(title="microbot evaluate", box=box.SIMPLE_HEAD, padding=(0, 1))
     t.add_column("suite", no_wrap=True)
     t.add_column("ctrl", no_wrap=True)
-    for col in ("runs", "success", "steps", "t ratio", "coll/step", "replans"):
+    for col in ("runs", "success", "steps", "t ratio", "coll/step", "replans", "turn/step"):
         t.add_column(col, justify="right", no_wrap=True)
     fmt = lambda x, f: "—" if x is None or x != x else format(x, f)  # noqa: E731
     for s in r["suites"]:
         t.add_row(s["name"], s["controller"], str(s["runs"]), fmt(s["success_rate"], ".0%"),
                   fmt(s["median_steps"], ".0f"), fmt(s["time_ratio"], ".3f"),
-                  fmt(s["collisions_per_step"], ".3f"), fmt(s["replans"], ".2f"))
+                  fmt(s["collisions_per_step"], ".3f"), fmt(s["replans"], ".2f"),
+                  fmt(s.get("turn_per_step"), ".3f"))
     out.print(t)
     out.print("steps: median of successful runs; t ratio: steps × control_dt × v_sp / shortest "
-              "path (1 = ideal); coll/step: reverted substeps per control step")
+              "path (1 = ideal); coll/step: reverted substeps per control step; turn/step: "
+              "mean angle between consecutive headings, rad")

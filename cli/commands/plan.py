@@ -7,10 +7,11 @@ from typing import Optional
 
 import typer
 
-from cli.common import (CONTROLLER_OPTION, JSON_HELP, LOOKAHEAD_OPTION, MODEL_OPTION,
-                        MOVIE_OPTION, PROXY_OPTION, SEED_OPTION, SPACING_OPTION, VESSEL_HELP,
-                        check_flight, check_positive, check_proxy, check_writable_dir, command,
-                        emit, fail, out, parse_vector, progress)
+from cli.common import (CONTROLLER_OPTION, GLOBAL_MAP_OPTION, JSON_HELP, LOOKAHEAD_OPTION,
+                        MODEL_OPTION, MOVIE_OPTION, PROXY_OPTION, REPLAN_EVERY_OPTION,
+                        SEED_OPTION, SPACING_OPTION, VESSEL_HELP, check_flight,
+                        check_global_map, check_positive, check_proxy, check_writable_dir,
+                        command, emit, fail, out, parse_vector, progress, replan_steps)
 from cli.scenes import build_world, scene_with_overrides
 
 
@@ -32,6 +33,8 @@ def plan(
     spacing: float = SPACING_OPTION,
     lookahead: float = LOOKAHEAD_OPTION,
     proxy: str = PROXY_OPTION,
+    global_map: str = GLOBAL_MAP_OPTION,
+    replan_every: Optional[int] = REPLAN_EVERY_OPTION,
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Plan a route with the global lattice, then fly it with the local controller.
@@ -40,7 +43,9 @@ def plan(
     positions and a clearance-aware guide; every control step the local controller steers
     toward the guide point ℓ ahead; the robot re-plans when it stalls or strays. Success is
     coming within 2 a of the target. Lengths in a, times in τ; time_ratio is
-    steps × control_dt × v_sp / path_length (1 = the physical limit).
+    steps × control_dt × v_sp / path_length (1 = the physical limit); turn_per_step is the
+    mean angle between consecutive headings, rad. With --global-map vessel the lattice and
+    its path ignore the cells (path_length is then the length through them).
     """
     from planner.hierarchy import LoopConfig, run_hierarchical
 
@@ -48,6 +53,8 @@ def plan(
     check_positive(spacing, "--spacing")
     check_positive(lookahead, "--lookahead")
     check_proxy(proxy)
+    check_global_map(global_map)
+    replans = replan_steps(replan_every)
     check_writable_dir(out_dir)
     spec = scene_with_overrides(vessel, parse_vector(start, "--start"),
                                 parse_vector(target, "--target"))
@@ -60,7 +67,8 @@ def plan(
     reason = world.why_infeasible(spec.target)
     if reason:
         fail(f"target {tuple(spec.target)} is {reason}")
-    loop = LoopConfig(max_steps=max_steps, lookahead=lookahead, spacing=spacing, proxy=proxy)
+    loop = LoopConfig(max_steps=max_steps, lookahead=lookahead, spacing=spacing, proxy=proxy,
+                      global_map=global_map, replan_every=replans)
     with progress() as bar:
         task = bar.add_task("flying", total=max_steps)
         result = run_hierarchical(world, spec, controller, policy, seed=seed, loop=loop,
@@ -88,6 +96,8 @@ def _render(r: dict) -> None:
     t.add_row("shortest path", f"{r['path_length']:.4g} a (lattice {r['lattice_length']:.4g} a)")
     t.add_row("time ratio", "—" if r["time_ratio"] is None else f"{r['time_ratio']:.3f}")
     t.add_row("collisions / re-plans", f"{r['collisions']} / {r['replans']}")
+    t.add_row("turn per step", "—" if r["turn_per_step"] is None
+              else f"{r['turn_per_step']:.3f} rad")
     for name, path in r["outputs"].items():
         t.add_row(name, path)
     out.print(t)

@@ -22,7 +22,9 @@ def scene(
     """Build the scene of a YAML file: place its red blood cells, report them, export meshes.
 
     Lengths are in a (the robot radius, 0.5 µm), volumes in a³. The cells follow the file's
-    rbc block (fraction, scale range, seed), so the same file always gives the same cells.
+    rbc block (fraction, scale range, seed), so the same file always gives the same cells, or
+    are the ones it lists (rbc.cells, or rbc.file: a JSON list of records, or this command's
+    --json output saved to a file).
     """
     from planner.io.scene_export import EXPORT_FORMATS, export_meshes, world_parts
 

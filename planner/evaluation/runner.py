@@ -1,5 +1,6 @@
-"""Running evaluation cases: each case rebuilds its world from its spec, plans once and flies
-every requested controller through the same plan."""
+"""Running evaluation cases: each case rebuilds its world from its spec, plans once (on what the
+global layer knows: the case's own global map, else the caller's) and flies every requested
+controller through the same plan."""
 
 from __future__ import annotations
 
@@ -8,14 +9,14 @@ import functools
 from pathlib import Path
 from typing import Callable, Iterable, Optional
 
-from planner.evaluation.suites import Case, group_of, keep_clear, summary_stats
+from planner.evaluation.suites import Case, group_of, keep_clear, motion_stats, summary_stats
 from planner.geometry.world import World
 from planner.global_planner.planner import GlobalPlanner
 from planner.hierarchy import LoopConfig, run_hierarchical
 
 ROW_COLUMNS = ["suite", "config", "group", "seed", "controller", "reached", "steps", "time",
                "final_distance", "path_length", "lattice_length", "time_ratio", "collisions",
-               "replans", "trajectory_length"]
+               "replans", "trajectory_length", "turn_per_step", "pushes", "global_map", "proxy"]
 
 
 @functools.lru_cache(maxsize=4)
@@ -27,25 +28,31 @@ def cached_policy(path: Optional[str]):
 
 
 def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = None,
-             spacing: float = 1.0, proxy: str = "sight") -> list[dict]:
+             spacing: float = 1.0, proxy: str = "sight", global_map: str = "cells",
+             replan_every: int = 0) -> list[dict]:
     """Rows (one per controller) of one case. A pure function of its arguments.
 
-    ``proxy`` is :attr:`planner.hierarchy.LoopConfig.proxy`.
+    ``proxy``, ``global_map`` and ``replan_every`` are those of
+    :class:`planner.hierarchy.LoopConfig`; a case's own proxy rule or global map (the sensing
+    suites') wins over ``proxy`` and ``global_map``.
     """
     import torch
 
     torch.set_num_threads(1)
+    loop = LoopConfig(max_steps=case.max_steps, proxy=case.proxy or proxy,
+                      global_map=case.global_map or global_map, replan_every=replan_every)
     world = World.from_scene(case.scene, keep_clear=keep_clear(case))
-    planner = GlobalPlanner.build(world, spacing, endpoints=(case.scene.start, case.scene.target))
+    planner = GlobalPlanner.build(loop.known_world(world), spacing,
+                                  endpoints=(case.scene.start, case.scene.target))
     plan = planner.plan(case.scene.start, case.scene.target, guide=True)
     rows = []
     for name in controllers:
         policy = cached_policy(model) if name == "policy" else None
-        result = run_hierarchical(world, case.scene, name, policy, seed=case.seed,
-                                  loop=LoopConfig(max_steps=case.max_steps, proxy=proxy),
+        result = run_hierarchical(world, case.scene, name, policy, seed=case.seed, loop=loop,
                                   plan=plan, record=False)
         rows.append({"suite": case.suite, "config": case.config, "group": group_of(case),
-                     "seed": case.seed, **result.summary()})
+                     "seed": case.seed, **result.summary(), "global_map": loop.global_map,
+                     "proxy": loop.proxy})
     return rows
 
 
@@ -53,23 +60,35 @@ def evaluate_cases(cases: Iterable[Case], controllers: tuple[str, ...],
                    model: Optional[str] = None, spacing: float = 1.0,
                    on_result: Optional[Callable[[list[dict]], None]] = None,
                    backend: str = "serial", workers: Optional[int] = None,
-                   ray_address: Optional[str] = None, proxy: str = "sight") -> list[dict]:
-    """All rows of all cases, in case order, whichever backend runs them."""
+                   ray_address: Optional[str] = None, proxy: str = "sight",
+                   global_map: str = "cells", replan_every: int = 0) -> list[dict]:
+    """All rows of all cases, in case order, whichever backend runs them (arguments as
+    :func:`run_case`)."""
     from planner.evaluation.executors import run_jobs
 
     job = functools.partial(run_case, controllers=controllers, model=model, spacing=spacing,
-                            proxy=proxy)
+                            proxy=proxy, global_map=global_map, replan_every=replan_every)
     results = run_jobs(job, list(cases), backend, workers, ray_address,
                        name=lambda c: f"{c.name} seed {c.seed}", on_result=on_result)
     return [row for case_rows in results for row in case_rows]
 
 
 def summarise(rows: list[dict]) -> list[dict]:
-    """One entry per (group, controller), in first-seen order (SPEC §9 ``evaluate`` keys)."""
+    """One entry per (group, controller), in first-seen order (docs/method.md §9 ``evaluate``
+    keys), with the global map and proxy rule the group flew when the rows record them."""
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
         groups.setdefault((r["group"], r["controller"]), []).append(r)
-    return [{"name": g, "controller": c, **summary_stats(rs)} for (g, c), rs in groups.items()]
+    out = []
+    for (g, c), rs in groups.items():
+        entry = {"name": g, "controller": c, **summary_stats(rs)}
+        if all("turn_per_step" in r for r in rs):
+            entry.update(motion_stats(rs))
+        for key in ("global_map", "proxy"):
+            if key in rs[0]:
+                entry[key] = rs[0][key]
+        out.append(entry)
+    return out
 
 
 def write_rows(rows: list[dict], path: Path) -> None:

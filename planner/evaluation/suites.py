@@ -1,4 +1,4 @@
-"""The evaluation protocol of SPEC §8, as data.
+"""The evaluation protocol of docs/method.md §8, as data.
 
 Each suite expands into *cases*: one scene layout, start, target and seed per run. A case is a
 pure function of (suite, configuration, seed), so any runner (serial or parallel) rebuilds the
@@ -6,7 +6,12 @@ same world from its spec and gets the same result.
 
 Seeds: run i of a configuration uses noise/heading seed i and, in vessels with cells, cell
 layout seed ``1000 + i``; the placement keeps the start and the target clear of cells (the
-protocol asks where the robot can go, not whether a cell happens to sit on the target).
+protocol asks where the robot can go, not whether a cell happens to sit on the target). So
+``blind/R50-f10`` seed i flies the cells of ``straight/R50-f10`` seed i.
+
+A suite may carry its own global map and proxy rule (docs/method.md §6): the sensing suites
+``occluded`` and ``blind`` plan on the vessel alone, ``lookahead`` hands over the SI's
+proxies; the others take what the caller asks for.
 """
 
 from __future__ import annotations
@@ -18,9 +23,13 @@ from typing import Iterator, Optional
 
 import numpy as np
 
-from planner.config import FlowSpec, RbcSpec, RobotSpec, SceneSpec, VesselSpec, default_endpoints
+from planner.config import (CellSpec, FlowSpec, RbcSpec, RobotSpec, SceneSpec, VesselSpec,
+                            default_endpoints)
 
 FREE_TARGETS = [tuple(30.0 * np.array(s)) for s in itertools.product((1, -1), repeat=3)]
+#: occluded: start-to-target distance and the blocking cell's scale (docs/method.md §8).
+OCCLUDED_DISTANCE = 24.0
+OCCLUDED_SCALE = 2.0
 
 
 @dataclass(frozen=True)
@@ -32,6 +41,10 @@ class Case:
     seed: int
     scene: SceneSpec
     max_steps: int
+    global_map: Optional[str] = None
+    """The suite's own global map (None: the caller's)."""
+    proxy: Optional[str] = None
+    """The suite's own proxy rule (None: the caller's)."""
 
     @property
     def name(self) -> str:
@@ -40,19 +53,27 @@ class Case:
 
 @dataclass(frozen=True)
 class Suite:
-    """A named family of configurations, each run ``runs`` times by default."""
+    """A named family of configurations, each run ``runs`` times by default.
+
+    ``configs`` holds ``(name, make)`` pairs, ``make(i)`` the scene of run i, or
+    ``(name, make, budget)`` where one configuration has its own step budget.
+    ``global_map`` and ``proxy`` are the suite's own settings (None: the caller's).
+    """
 
     name: str
     description: str
     budget: int
     default_runs: int
     configs: tuple = field(default_factory=tuple)
+    global_map: Optional[str] = None
+    proxy: Optional[str] = None
 
     def cases(self, runs: Optional[int] = None) -> Iterator[Case]:
         n = self.default_runs if runs is None else runs
-        for config_name, make in self.configs:
+        for config_name, make, *budget in self.configs:
             for i in range(n):
-                yield Case(self.name, config_name, i, make(i), self.budget)
+                yield Case(self.name, config_name, i, make(i),
+                           budget[0] if budget else self.budget, self.global_map, self.proxy)
 
 
 def _robot(**kw) -> RobotSpec:
@@ -89,20 +110,47 @@ def _vessel_config(vessel: VesselSpec, fraction: float, flow: Optional[FlowSpec]
     return make
 
 
-def _straight():
+#: Step budgets of the straight and curved suites (docs/method.md §8).
+STRAIGHT_BUDGET = 500
+CURVED_BUDGET = 800
+
+
+def _straight(cases=((50, 0.0), (50, 0.05), (50, 0.10), (25, 0.10), (12, 0.10)), budget=None):
     out = []
-    for radius, fraction in [(50, 0.0), (50, 0.05), (50, 0.10), (25, 0.10), (12, 0.10)]:
+    for radius, fraction in cases:
         vessel = VesselSpec("straight", radius=radius, length=500)
-        out.append((f"R{radius}-f{round(100 * fraction):02d}", _vessel_config(vessel, fraction)))
+        config = (f"R{radius}-f{round(100 * fraction):02d}", _vessel_config(vessel, fraction))
+        out.append(config if budget is None else config + (budget,))
     return tuple(out)
 
 
-def _curved():
+def _curved(cases=((5, 0.0), (5, 0.10), (15, 0.0), (15, 0.10)), budget=None):
     out = []
-    for r1, fraction in [(5, 0.0), (5, 0.10), (15, 0.0), (15, 0.10)]:
+    for r1, fraction in cases:
         vessel = VesselSpec("curved", length=500, r1=r1)
-        out.append((f"r1-{r1}-f{round(100 * fraction):02d}", _vessel_config(vessel, fraction)))
+        config = (f"r1-{r1}-f{round(100 * fraction):02d}", _vessel_config(vessel, fraction))
+        out.append(config if budget is None else config + (budget,))
     return tuple(out)
+
+
+def _occluded():
+    """Free space, one face-on cell of scale 2 halfway to each free-8 direction, 24 a away."""
+    configs = []
+    for t, corner in enumerate(FREE_TARGETS):
+        u = np.asarray(corner) / np.linalg.norm(corner)
+        target = tuple(float(v) for v in OCCLUDED_DISTANCE * u)
+        cell = CellSpec(tuple(float(v) for v in 0.5 * OCCLUDED_DISTANCE * u),
+                        tuple(float(v) for v in u), OCCLUDED_SCALE)
+
+        def make(i: int, target=target, cell=cell) -> SceneSpec:
+            return SceneSpec(vessel=VesselSpec("free"), rbc=RbcSpec(cells=(cell,)),
+                             start=(0.0, 0.0, 0.0), target=target)
+        sign = "".join("+" if c > 0 else "-" for c in corner)
+        configs.append((sign, make))
+    return tuple(configs)
+
+
+_SENSED = ((50, 0.10), (25, 0.10), (12, 0.10))
 
 
 def _vessel_flow():
@@ -130,14 +178,26 @@ SUITES: dict[str, Suite] = {
         Suite("curved", "curved vessels r1 = 5, 15 with f = 0, 10 %", 800, 10, _curved()),
         Suite("vessel-flow", "R 50, f 5 %, axial uniform flow 0.5 v_sp with and against",
               500, 20, _vessel_flow()),
+        # The sensing suites (docs/method.md §8): the global layer does not see the cells, or
+        # hands over proxies that may hide behind them.
+        Suite("occluded", "free space, one face-on cell (scale 2) halfway to a target 24 a "
+              "away, random heading; the global layer plans on the vessel alone", 100, 5,
+              _occluded(), global_map="vessel"),
+        Suite("blind", "straight (R, f) = (50, 10 %), (25, 10 %), (12, 10 %) and curved r1 15 "
+              "f 10 %; the global layer plans on the vessel alone", STRAIGHT_BUDGET, 10,
+              _straight(_SENSED, STRAIGHT_BUDGET) + _curved(((15, 0.10),), CURVED_BUDGET),
+              global_map="vessel"),
+        Suite("lookahead", "straight (R, f) = (50, 10 %), (25, 10 %), (12, 10 %) with the SI's "
+              "proxy rule (the guide point ℓ ahead, even behind a cell)", STRAIGHT_BUDGET, 10,
+              _straight(_SENSED), proxy="lookahead"),
     ]
 }
 
 
 def group_of(case: Case) -> str:
     """The reported group: free suites report per flow/ratio value, vessels per config."""
-    if case.suite == "free-8":
-        return "free-8"
+    if case.suite in ("free-8", "occluded"):
+        return case.suite
     if case.suite in ("free-flow", "free-ratio"):
         return f"{case.suite}/{case.config.rstrip('+-')}"
     return case.name
@@ -160,4 +220,20 @@ def summary_stats(rows: list[dict]) -> dict:
         "time_ratio": float(np.mean(ratios)) if ratios else math.nan,
         "collisions_per_step": sum(r["collisions"] for r in rows) / steps if steps else math.nan,
         "replans": sum(r["replans"] for r in rows) / n if n else math.nan,
+    }
+
+
+def motion_stats(rows: list[dict]) -> dict:
+    """How the robots moved: ``turn_per_step``, the mean angle between consecutive headings
+    over every control step of every run (rad), and ``pushes`` per run (0 with static cells).
+
+    Rows need ``steps`` and ``turn_per_step`` (None for a run of no steps) and ``pushes``.
+    """
+    n = len(rows)
+    steps = sum(r["steps"] for r in rows if r.get("turn_per_step") is not None)
+    turned = sum(r["turn_per_step"] * r["steps"] for r in rows
+                 if r.get("turn_per_step") is not None)
+    return {
+        "turn_per_step": turned / steps if steps else math.nan,
+        "pushes": sum(r.get("pushes", 0) for r in rows) / n if n else math.nan,
     }

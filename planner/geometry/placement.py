@@ -9,6 +9,11 @@ stops once ``Σ V_cell / V_vessel`` is within ±0.5 percentage points of the tar
 
 The result depends only on the vessel and the ``rbc`` block (seed included), so the same
 scene file always yields the same cells.
+
+A scene that lists its cells (``rbc.cells`` / ``rbc.file``, docs/method.md §2 "Explicit
+cells") places nothing: :func:`listed_cells` takes them as given, in any vessel kind, after
+checking that each centre lies inside the vessel. Listed cells may touch or overlap and may
+cover the start or the target (the user placed them).
 """
 
 from __future__ import annotations
@@ -17,8 +22,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from planner.config import RbcSpec
-from planner.errors import PlacementError
+from planner.config import CellSpec, RbcSpec
+from planner.errors import PlacementError, SceneError
 from planner.geometry.rbc import (
     ROBOT_CLEARANCE,
     SHAPE_VOLUME,
@@ -87,7 +92,11 @@ def place_cells(
     ------
     PlacementError
         When the fraction cannot be reached; the message says what was reached.
+    SceneError
+        When a listed cell's centre lies outside the vessel.
     """
+    if rbc.cells is not None:
+        return listed_cells(vessel, rbc.cells)
     if vessel.is_free or rbc.volume_fraction <= 0:
         return Cells.empty()
     rng = np.random.default_rng(rbc.seed)
@@ -178,6 +187,28 @@ def place_cells(
             f"reached {100 * placed / volume:.2f} %"
         )
     return Cells(centers[:count].copy(), axes[:count].copy(), scales[:count].copy())
+
+
+def listed_cells(vessel: Vessel, cells: tuple[CellSpec, ...]) -> Cells:
+    """The cells a scene lists, as :class:`Cells` (axes already unit, see planner.config).
+
+    Raises
+    ------
+    SceneError
+        Naming the first cell whose centre lies outside the vessel, e.g.
+        ``rbc.cells[3].center: (0, 0, 600) lies outside the vessel``.
+    """
+    if not cells:
+        return Cells.empty()
+    centers = np.array([c.center for c in cells], dtype=float).reshape(-1, 3)
+    axes = np.array([c.axis for c in cells], dtype=float).reshape(-1, 3)
+    scales = np.array([c.scale for c in cells], dtype=float)
+    outside = np.flatnonzero(~vessel.inside(centers))
+    if outside.size:
+        i = int(outside[0])
+        where = ", ".join(f"{v:g}" for v in centers[i])
+        raise SceneError(f"rbc.cells[{i}].center: ({where}) lies outside the vessel")
+    return Cells(centers, axes, scales)
 
 
 def _overlaps(center, axis, scale, centers, axes, scales) -> bool:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,6 +55,14 @@ class World:
     ) -> "World":
         v = Vessel(vessel)
         return World.build(v, place_cells(v, rbc, keep_clear=keep_clear))
+
+    @functools.cached_property
+    def vessel_only(self) -> "World":
+        """The same vessel without its cells: the world a global layer that never imaged the
+        cells knows (``--global-map vessel``, docs/method.md §6). Built once."""
+        if len(self.cells) == 0:
+            return self
+        return World.build(self.vessel)
 
     @property
     def volume_fraction(self) -> float:

@@ -1,4 +1,5 @@
-"""The global layer (SPEC §6) as one call: lattice, Dijkstra, smoothing, guide, proxy targets.
+"""The global layer (docs/method.md §6) as one call: lattice, Dijkstra, smoothing, guide,
+proxy targets.
 
 :func:`plan_global` builds the lattice of a world (or reuses a :class:`GlobalPlanner`), snaps
 the start and the target to their nearest nodes and returns a :class:`GlobalPlan` with
@@ -253,7 +254,7 @@ class GlobalPlanner:
         :meth:`guide_field`); a position beyond it falls back to a full search.
         """
         p = np.asarray(position, dtype=float).reshape(3)
-        if self.world.vessel.is_free:
+        if self.world.vessel.is_free and len(self.world.cells) == 0:
             return np.stack([p, target.point])  # nothing to go around
         gf = self.guide_field(target.node, limit)
         s = self.snap(p, "position")
@@ -464,7 +465,7 @@ def plan_global(world, start, target, spacing: float = 1.0, lookahead: float = 1
                 backend: str = "scipy", guide: bool = True, margin: float = 10.0,
                 memory_budget: Optional[int] = None,
                 planner: Optional[GlobalPlanner] = None, **kwargs) -> GlobalPlan:
-    """Plan globally from ``start`` to ``target`` (SPEC §6).
+    """Plan globally from ``start`` to ``target`` (docs/method.md §6).
 
     Parameters
     ----------

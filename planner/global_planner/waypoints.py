@@ -1,4 +1,4 @@
-"""Proxy waypoints (SPEC §6): the moving target the local layer steers toward.
+"""Proxy waypoints (docs/method.md §6): the moving target the local layer steers toward.
 
 Asked once per control step with the robot's position, :class:`ProxyWaypoints` returns the
 *proxy target*: the first point of the remaining path at least ``lookahead`` ℓ (default 12 a,
@@ -77,8 +77,8 @@ class ProxyWaypoints:
         the robot cannot reach in a straight line (a cell between them) is replaced by the
         farthest path point between the robot's progress and that proxy that it can: a blind
         controller then slides around the cell instead of pushing into it (a target within ℓ
-        behind a cell would otherwise hold it there for good). Off by default: the SPEC §6
-        proxy.
+        behind a cell would otherwise hold it there for good). Off by default: the
+        docs/method.md §6 proxy.
 
     Attributes
     ----------

@@ -1,10 +1,11 @@
-"""Local controllers: the trained policy (with the SI 3.5 mapping) and the greedy baseline.
+"""Local controllers: the trained policy (with the SI 3.5 mapping), the greedy baseline and the
+potential-field baseline (:mod:`planner.local.potential`).
 
 A controller maps the robots' state and their (proxy) targets to actions ``(w1, w2)``; the
 hierarchical loop asks it once per control step.
 
-**Policy mapping** (SI 3.5, SPEC §7). A policy trained for a robot with speed ``v*`` and turn
-rate ``w*_max`` drives another robot ``(v_sp, w_max)`` in a flow ``u`` as follows:
+**Policy mapping** (SI 3.5, docs/method.md §7). A policy trained for a robot with speed ``v*``
+and turn rate ``w*_max`` drives another robot ``(v_sp, w_max)`` in a flow ``u`` as follows:
 
 - flow: ``v_eff = v_sp p + u(r)``, ``v_f = |v_eff|``, ``p_f = v_eff / v_f``; the policy sees
   the sensor frame and goal input built from ``p_f`` instead of p;
@@ -22,33 +23,16 @@ import torch
 
 from planner.config import RobotSpec
 from planner.local.policy_io import Policy
+from planner.local.potential import PotentialController
 from planner.sim.dynamics import Simulator
 from planner.sim.frame import to_local
-from planner.sim.sensor import Sensor, goal_vector
+from planner.sim.sensor import DEFAULT_RULE, Sensor, goal_vector
+# The shared steering arithmetic lives in planner.local.steering; these names stay importable
+# from here for the modules that use them with the controllers.
+from planner.local.steering import effective_direction, map_actions, turn_toward
 
-
-def effective_direction(orientations: np.ndarray, flow: np.ndarray, v_sp: float):
-    """``p_f`` and ``v_f`` (SPEC §7): direction and speed of ``v_sp p + u``.
-
-    Where ``v_f`` vanishes (a passive particle in still fluid) p itself is returned.
-
-    Returns
-    -------
-    p_f : ndarray, shape (N, 3)
-    v_f : ndarray, shape (N,)
-    """
-    v_eff = v_sp * orientations + flow
-    v_f = np.linalg.norm(v_eff, axis=1)
-    safe = v_f > 1e-9
-    p_f = np.where(safe[:, None], v_eff / np.where(safe, v_f, 1.0)[:, None], orientations)
-    return p_f, v_f
-
-
-def map_actions(actions: np.ndarray, v_f: np.ndarray, v_star: float, w_star: float,
-                w_max: float) -> np.ndarray:
-    """SI 3.5 speed-ratio mapping: ``clip(a* w*_max v_f / v*, ±w_max) / w_max``."""
-    omega = np.clip(actions * w_star * (v_f / v_star)[:, None], -w_max, w_max)
-    return omega / w_max
+__all__ = ["CONTROLLERS", "GreedyController", "PolicyController", "PotentialController",
+           "effective_direction", "make_controller", "map_actions"]
 
 
 class GreedyController:
@@ -67,17 +51,12 @@ class GreedyController:
 
     def act(self, positions: np.ndarray, orientations: np.ndarray,
             targets: np.ndarray) -> np.ndarray:
-        flow = self.sim.flow_velocity(positions)
-        p_f, _ = effective_direction(orientations, flow, self.robot.v_sp)
-        local = to_local(targets - positions, p_f)
-        perp = np.linalg.norm(local[:, 1:], axis=1)
-        angle = np.arctan2(perp, local[:, 0])  # turn still needed, rad
         turn = self.robot.w_max * self.robot.control_dt  # rad per step at |w| = 1
         if turn <= 0:
             return np.zeros((len(positions), 2))
-        w = local[:, 1:] / np.maximum(perp, 1e-12)[:, None] * (angle / turn)[:, None]
-        # Saturate along the same direction rather than clipping each component apart.
-        return w / np.maximum(1.0, np.abs(w).max(axis=1))[:, None]
+        flow = self.sim.flow_velocity(positions)
+        p_f, _ = effective_direction(orientations, flow, self.robot.v_sp)
+        return turn_toward(to_local(targets - positions, p_f), turn)
 
 
 class PolicyController:
@@ -97,7 +76,10 @@ class PolicyController:
         self.sim = sim
         self.robot = sim.robot
         cfg = policy.network
-        self.sensor = Sensor(sim.world, cfg.sensor_width, policy.sensor_pixel)
+        # The voxel rule the actor was trained on (docs/method.md §3); policies that do not
+        # record one were trained on the first rule.
+        rule = getattr(policy, "sensor_rule", DEFAULT_RULE)
+        self.sensor = Sensor(sim.world, cfg.sensor_width, policy.sensor_pixel, rule=rule)
         self.actor = policy.actor.eval()
 
     def observe(self, positions, orientations, targets):
@@ -119,14 +101,24 @@ class PolicyController:
                            self.robot.w_max)
 
 
+#: The controllers :func:`make_controller` builds.
+CONTROLLERS = ("policy", "greedy", "potential")
+
+
 def make_controller(kind: str, sim: Simulator, policy: Policy | None = None):
+    """The local controller ``kind`` (one of :data:`CONTROLLERS`) driving ``sim``'s robot.
+
+    ``policy`` is used by ``policy`` only (default: the shipped one).
+    """
     if kind == "greedy":
         return GreedyController(sim)
+    if kind == "potential":
+        return PotentialController(sim)
     if kind == "policy":
         if policy is None:
             from planner.local.policy_io import load_policy
 
             policy = load_policy()
         return PolicyController(policy, sim)
-    raise ValueError(f"unknown controller {kind!r}")
+    raise ValueError(f"unknown controller {kind!r}; expected one of {', '.join(CONTROLLERS)}")
 

@@ -6,8 +6,15 @@ local frame. Voxel (i, j, k), with i, j, k ∈ {-(W-1)/2 … (W-1)/2}, is centre
     r + U (i p + j e1 + k e2)
 
 and stored at index ``[i + h, j + h, k + h]`` (h = (W-1)/2): array axis 0 points forward along
-p, axis 1 along e1, axis 2 along e2. A voxel is 1 where its centre lies inside a cell
-(approximate shape, not inflated) or outside the vessel (wall or beyond an end), else 0.
+p, axis 1 along e1, axis 2 along e2. Which voxels are 1 is the sensor's *rule*:
+
+- ``"cells"`` (the first version, what the shipped policy was trained on): the voxel centre
+  lies inside a cell (approximate shape, not inflated) or outside the vessel (wall or beyond
+  an end). A face-on cell is only 1.5–2 a thick at its centre against a 2.5 a pixel, so it can
+  fall between voxel centres.
+- ``"feasible"`` (docs/method.md §3): a robot centred at the voxel centre would not be
+  feasible — inside an inflated cell, within 1 a of the wall or beyond it, or within 1 a of
+  an end or beyond it. The image shows what blocks the robot's centre.
 
 **Goal input.** A 6-vector: the target offset d = target - r in the local frame,
 ``(d·p, d·e1, d·e2)``, clipped to the sensor's reach ``U W / 2`` (13.75 a) by shrinking the
@@ -21,14 +28,20 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from planner.geometry.kernels import PARALLEL_MIN_ROBOTS, occupied, threads_for
+from planner.geometry.kernels import PARALLEL_MIN_ROBOTS, feasible, occupied, threads_for
 from planner.geometry.world import World
 from planner.sim.frame import frame_scalar, to_local
 
 
+#: The voxel rules of :class:`Sensor` (see the module docstring).
+SENSOR_RULES = ("cells", "feasible")
+#: The rule the shipped policy was trained with.
+DEFAULT_RULE = "cells"
+
+
 @njit(cache=True, inline="always")
-def _frame(world, pos, ori, width, pixel, out, n):
-    """Sensor image of robot n into out[n]."""
+def _frame(world, pos, ori, width, pixel, out, n, blocked_rule):
+    """Sensor image of robot n into out[n]; ``blocked_rule`` selects the "feasible" rule."""
     half = (width - 1) // 2
     px, py, pz = ori[n, 0], ori[n, 1], ori[n, 2]
     e1x, e1y, e2x, e2y, e2z = frame_scalar(px, py, pz)
@@ -41,13 +54,16 @@ def _frame(world, pos, ori, width, pixel, out, n):
                 x = pos[n, 0] + a * px + b * e1x + c * e2x
                 y = pos[n, 1] + a * py + b * e1y + c * e2y
                 z = pos[n, 2] + a * pz + c * e2z
-                out[n, i, j, k] = 1 if occupied(world, x, y, z) else 0
+                if blocked_rule:
+                    out[n, i, j, k] = 0 if feasible(world, x, y, z) else 1
+                else:
+                    out[n, i, j, k] = 1 if occupied(world, x, y, z) else 0
 
 
 @njit(cache=True, parallel=True)
-def _images(world, pos, ori, width, pixel, out):
+def _images(world, pos, ori, width, pixel, out, blocked_rule):
     for n in prange(pos.shape[0]):
-        _frame(world, pos, ori, width, pixel, out, n)
+        _frame(world, pos, ori, width, pixel, out, n, blocked_rule)
 
 
 class Sensor:
@@ -60,16 +76,23 @@ class Sensor:
         Voxels along each axis, odd (default 11).
     pixel : float
         Voxel edge, a (default 2.5).
+    rule : {'cells', 'feasible'}
+        Which voxels are 1 (module docstring); default ``"cells"``, the shipped policy's.
     """
 
-    def __init__(self, world: World, width: int = 11, pixel: float = 2.5):
+    def __init__(self, world: World, width: int = 11, pixel: float = 2.5,
+                 rule: str = DEFAULT_RULE):
         if width < 1 or width % 2 == 0:
             raise ValueError(f"sensor width must be a positive odd number, got {width}")
         if pixel <= 0:
             raise ValueError(f"sensor pixel size must be > 0, got {pixel}")
+        if rule not in SENSOR_RULES:
+            raise ValueError(f"sensor rule must be one of {', '.join(SENSOR_RULES)}, "
+                             f"got {rule!r}")
         self.world = world
         self.width = int(width)
         self.pixel = float(pixel)
+        self.rule = rule
 
     @property
     def reach(self) -> float:
@@ -93,8 +116,15 @@ class Sensor:
         ori = np.ascontiguousarray(np.asarray(directions, dtype=np.float64).reshape(-1, 3))
         out = np.empty((len(pos), self.width, self.width, self.width), dtype=np.uint8)
         with threads_for(len(pos), PARALLEL_MIN_ROBOTS):
-            _images(self.world.kernel_args(), pos, ori, self.width, self.pixel, out)
+            _images(self.world.kernel_args(), pos, ori, self.width, self.pixel, out,
+                    self.rule == "feasible")
         return out
+
+    def blocked(self, points: np.ndarray) -> np.ndarray:
+        """The rule applied to world points (..., 3): what a voxel centred there shows."""
+        if self.rule == "feasible":
+            return ~self.world.feasible(points)
+        return self.world.occupied(points)
 
     def voxel_centers(self, position: np.ndarray, direction: np.ndarray) -> np.ndarray:
         """World coordinates of one robot's voxel centres, shape (W, W, W, 3)."""
