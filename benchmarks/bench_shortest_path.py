@@ -1,4 +1,4 @@
-"""Benchmarks of the global layer (SPEC §6): size, speed, memory and accuracy.
+"""Benchmarks of the global layer (docs/method.md §6): size, speed, memory and accuracy.
 
     .venv/bin/python benchmarks/bench_shortest_path.py            # all parts
     .venv/bin/python benchmarks/bench_shortest_path.py --part a   # Fig. 4I vessel + CLI

@@ -1,8 +1,7 @@
 """The architecture, read from the source: layers that only look down, no cycles, no private
 cross-module imports, short modules, and no file that points outside the repository.
 
-Every ``.py`` under ``planner/`` and ``cli/`` (and a top-level ``microbot/`` package, should one
-appear) is parsed with :mod:`ast`; imports inside functions count the same as module-level ones,
+Every ``.py`` under ``planner/`` (the library) and ``microbot/`` (the command line) is parsed with :mod:`ast`; imports inside functions count the same as module-level ones,
 and relative imports are resolved against the importing module. The layer order is the one the
 README's layout section states (bottom to top)::
 
@@ -15,7 +14,7 @@ README's layout section states (bottom to top)::
     6  planner.survey | planner.train              (never import each other)
     7  planner.evaluation
     8  planner.io
-    9  cli
+    9  microbot (the Typer app)
 
 A module may import from its own package or from a lower layer only.
 """
@@ -29,7 +28,7 @@ from functools import lru_cache
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCE_ROOTS = ("planner", "cli", "microbot")
+SOURCE_ROOTS = ("planner", "microbot")
 MAX_LINES = 600
 
 # The library's sub-packages by layer; ``microbot`` (if the library is ever renamed or wrapped)
@@ -47,13 +46,12 @@ LAYER_OF_PACKAGE = {
     "train": 6,
     "evaluation": 7,
     "io": 8,
-    "cli": 9,
 }
 CLI_LAYER = 9
 
 # Built by concatenation so this file does not match its own check.
 OUTSIDE_POINTERS = ("SPEC" + " §", "SPEC" + ".md", ".." + "/shared")
-POINTER_SCOPES = ("planner", "cli", "tests", "benchmarks", "docs", "README.md")
+POINTER_SCOPES = ("planner", "microbot", "tests", "benchmarks", "docs", "README.md")
 
 
 @dataclass(frozen=True)
@@ -149,9 +147,9 @@ def _imported_modules(imp: Import) -> list[str]:
 def _package_key(module: str) -> tuple[str, int] | None:
     """(package, layer) of a module: ``planner.global_planner.lattice`` → (``planner.global_planner``, 4)."""
     parts = module.split(".")
-    if parts[0] == "cli":
-        return "cli", CLI_LAYER
-    if parts[0] in ("planner", "microbot") and len(parts) > 1 and parts[1] in LAYER_OF_PACKAGE:
+    if parts[0] == "microbot":
+        return "microbot", CLI_LAYER
+    if parts[0] == "planner" and len(parts) > 1 and parts[1] in LAYER_OF_PACKAGE:
         return ".".join(parts[:2]), LAYER_OF_PACKAGE[parts[1]]
     return None  # the bare top-level package (version string only)
 
@@ -167,7 +165,7 @@ def import_graph() -> dict[str, set[str]]:
 
 def test_the_scan_sees_the_project():
     modules = source_files()
-    assert "planner.hierarchy" in modules and "cli.main" in modules
+    assert "planner.hierarchy" in modules and "microbot.main" in modules
     unknown = sorted(m for m in modules if _package_key(m) is None and m not in SOURCE_ROOTS)
     assert not unknown, f"modules outside every layer (add them to the layer table): {unknown}"
     # A function-level import is seen: the scan must find more than the module-level ones.

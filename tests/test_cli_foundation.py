@@ -10,7 +10,7 @@ import pytest
 import trimesh
 from typer.testing import CliRunner
 
-from cli.main import app
+from microbot.main import app
 
 runner = CliRunner()
 

@@ -8,7 +8,7 @@ import os
 import pytest
 from typer.testing import CliRunner
 
-from cli.main import app
+from microbot.main import app
 from planner.evaluation.executors import JobError, run_jobs
 
 runner = CliRunner()

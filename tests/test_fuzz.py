@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from cli.main import app
+from microbot.main import app
 from planner.config import SceneSpec, parse_scene
 from planner.errors import SceneError
 

@@ -9,7 +9,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from cli.main import app
+from microbot.main import app
 
 runner = CliRunner()
 

@@ -14,7 +14,7 @@ from planner.global_planner.lattice import build_lattice
 from planner.global_planner.shortest_path import (distance_field, lattice_shortest_path,
                                                   networkx_graph)
 
-#: The worst ratio of a 26-neighbour lattice path to the straight line (SPEC §10).
+#: The worst ratio of a 26-neighbour lattice path to the straight line (docs/method.md §10).
 WORST_RATIO = 1.1281
 
 

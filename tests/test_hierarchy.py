@@ -13,7 +13,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from cli.main import app
+from microbot.main import app
 from planner.config import load_scene
 from planner.geometry.world import World
 

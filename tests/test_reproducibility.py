@@ -7,7 +7,7 @@ import json
 import yaml
 from typer.testing import CliRunner
 
-from cli.main import app
+from microbot.main import app
 
 runner = CliRunner()
 SCENE = {"vessel": {"kind": "straight", "radius": 12, "length": 60},

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from cli.main import app
+from microbot.main import app
 from planner.evaluation.runner import summarise
 from planner.evaluation.suites import SUITES, group_of, motion_stats
 from planner.geometry.world import World
@@ -101,7 +101,7 @@ def test_evaluate_occluded_with_every_controller_set(tmp_path):
 
 
 def test_controller_sets():
-    from cli.commands.evaluate import CONTROLLER_SETS
+    from microbot.commands.evaluate import CONTROLLER_SETS
 
     assert CONTROLLER_SETS["all"] == ("policy", "greedy", "potential")
     assert CONTROLLER_SETS["both"] == ("policy", "greedy")

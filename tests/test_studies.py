@@ -11,7 +11,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from cli.main import app
+from microbot.main import app
 from planner.config import parse_scene
 from planner.evaluation.studies import (FREE_TARGETS, fit_line, free_settings, random_pairs,
                                         run_fig6, run_free_study)

@@ -10,7 +10,7 @@ import math
 import pytest
 from typer.testing import CliRunner
 
-from cli.main import app
+from microbot.main import app
 from planner.evaluation.runner import summarise
 from planner.evaluation.suites import SUITES, group_of, summary_stats
 

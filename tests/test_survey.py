@@ -11,7 +11,7 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from cli.main import app
+from microbot.main import app
 from planner.config import parse_scene
 from planner.geometry.world import World
 from planner.global_planner.planner import GlobalPlanner

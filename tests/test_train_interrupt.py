@@ -21,7 +21,7 @@ TINY = dict(
     network=dict(sensor_width=3, conv1_filters=2, conv2_filters=2, goal_units=8, merge_units=8),
     log_every=20, eval_every=0, checkpoint_every=1.0, replay_size=5000, threads=1,
 )
-CLI = [sys.executable, "-m", "cli.main"]
+CLI = [sys.executable, "-m", "microbot.main"]
 
 
 def _start(tmp: Path, *extra: str) -> subprocess.Popen:

@@ -383,7 +383,7 @@ def test_validate_refuses_settings_that_never_end_or_make_no_sense(change, key):
     ("network: {conv1_filtres: 8}\n", "network.conv1_filtres"),
 ])
 def test_train_refuses_a_bad_config_with_one_line_and_exit_2(tmp_path, text, key):
-    from cli.main import app
+    from microbot.main import app
 
     path = tmp_path / "bad.yaml"
     path.write_text(text)
@@ -452,7 +452,7 @@ def test_progress_moves_with_every_update_and_a_short_run_still_logs(tmp_path):
 
 
 def test_train_cli_lists_only_the_files_it_wrote_and_draws_no_bar_off_a_terminal(tmp_path):
-    from cli.main import app
+    from microbot.main import app
 
     cfg = tmp_path / "tiny.yaml"
     data = {**TINY, "environments": ["free"], "network": TINY_NETWORK.as_dict()}

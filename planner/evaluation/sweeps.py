@@ -141,7 +141,7 @@ def survey_sweep(scene: SceneSpec, seeds: list[int], controller: str = "policy",
     Returns
     -------
     dict
-        The SPEC §9 ``survey`` keys as means over the seeds (``waypoints`` and
+        The docs/method.md §9 ``survey`` keys as means over the seeds (``waypoints`` and
         ``lower_bound_time`` are the same for every seed: the tour does not depend on it),
         the worst coverage and time ratio, and ``runs``: every seed's full summary.
     """

@@ -4,7 +4,7 @@ Two backends run on exactly the same edges:
 
 * ``scipy`` (default): ``scipy.sparse.csgraph.dijkstra`` on the lattice's CSR matrix (the
   upper triangle with ``directed=False``, or both directions with ``directed=True``).
-* ``networkx``: the reference. ``networkx.Graph`` holds about 372 bytes per edge (SPEC §10), so
+* ``networkx``: the reference. ``networkx.Graph`` holds about 372 bytes per edge (docs/method.md §10), so
   its graph is only built after a memory check; it is 30–100× slower.
 
 A :class:`DistanceField` is the result of one Dijkstra from one source node to every node, with
@@ -28,7 +28,7 @@ from planner.global_planner.lattice import Lattice, check_memory
 
 BACKENDS = ("scipy", "networkx")
 
-#: networkx memory per undirected edge (SPEC §10) and per node (adjacency dicts), bytes.
+#: networkx memory per undirected edge (docs/method.md §10) and per node (adjacency dicts), bytes.
 NETWORKX_BYTES_PER_EDGE = 372
 NETWORKX_BYTES_PER_NODE = 400
 

@@ -1,6 +1,6 @@
 """Near-exact path lengths: line-of-sight shortcutting of a lattice path against the geometry.
 
-A 26-neighbour lattice path is up to 12.81 % longer than the geodesic (SPEC §10). Three passes
+A 26-neighbour lattice path is up to 12.81 % longer than the geodesic (docs/method.md §10). Three passes
 turn it into a polyline whose every segment is certified clear by
 :mod:`planner.global_planner.visibility` (no point of it closer than the robot radius to a cell,
 the wall or an end, up to 1e-4 a):

@@ -70,7 +70,10 @@ def run_survey(world, scene, controller: str = "greedy", policy=None, seed: int 
 
     with stage("lattice", "building the lattice"):
         if planner is None:
-            planner = GlobalPlanner.build(world, cfg.loop.spacing, upper=False)
+            # With --global-map vessel the tour is planned on the vessel alone; the robot
+            # still meets every cell (coverage then counts the cells' insides as volume too).
+            planner = GlobalPlanner.build(cfg.loop.known_world(world), cfg.loop.spacing,
+                                          upper=False)
         lat = planner.lattice
         start = planner.snap(scene.start, "start")
         members = component_mask(lat, start.node)  # the part of the vessel the robot can reach

@@ -1,4 +1,4 @@
-"""`microbot shortest-path`: the global layer's lattice and shortest path (SPEC §6, §9)."""
+"""`microbot shortest-path`: the global layer's lattice and shortest path (docs/method.md §6, §9)."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from typing import Optional
 import numpy as np
 import typer
 
-from cli.common import (EXECUTOR_HELP, JSON_HELP, RAY_ADDRESS_OPTION, VESSEL_HELP,
+from microbot.common import (EXECUTOR_HELP, JSON_HELP, RAY_ADDRESS_OPTION, VESSEL_HELP,
                         WORKERS_OPTION, check_executor, check_writable_dir, command, emit, fail,
                         out, parse_vector, progress)
-from cli.scenes import build_world, scene_with_overrides
+from microbot.scenes import build_world, scene_with_overrides
 
 
 @command
@@ -50,7 +50,7 @@ def shortest_path(
                                            "pairs.json."),
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
-    """Shortest path on the 26-neighbour lattice of SPEC §6, then smoothed against the geometry.
+    """Shortest path on the 26-neighbour lattice of docs/method.md §6, then smoothed against the geometry.
 
     Units: lengths in a (the robot radius, 0.5 µm), times in seconds of wall time.
     lattice_length is the pure lattice Dijkstra length between the nodes nearest to start and
@@ -92,7 +92,7 @@ def shortest_path(
         from planner.evaluation.sweeps import pairs_sweep
         from planner.global_planner.pairs import write_pairs
 
-        with progress() as bar:
+        with progress(as_json) as bar:
             task = bar.add_task(f"pairs ({executor})", total=pairs)
             result = pairs_sweep(spec, pairs, seed, spacing, backend, executor, workers,
                                  ray_address, progress=lambda n: bar.update(task, completed=n))
@@ -100,7 +100,7 @@ def shortest_path(
         emit(result, as_json, _render_pairs)
         return
 
-    world = build_world(spec)
+    world = build_world(spec, as_json)
     endpoints = np.array([spec.start, spec.target], dtype=float)
 
     if benchmark:
@@ -116,7 +116,7 @@ def shortest_path(
     if pairs is not None:
         from planner.global_planner.pairs import random_pairs, write_pairs
 
-        with progress() as bar:
+        with progress(as_json) as bar:
             task = bar.add_task("pairs", total=pairs)
             result = random_pairs(planner, pairs, seed,
                                   progress=lambda n: bar.update(task, completed=n))

@@ -7,12 +7,14 @@ from typing import Optional
 
 import typer
 
-from cli.common import (CONTROLLER_OPTION, EXECUTOR_HELP, JSON_HELP, LOOKAHEAD_OPTION,
-                        MODEL_OPTION, MOVIE_OPTION, RAY_ADDRESS_OPTION, SEED_OPTION,
-                        SPACING_OPTION, VESSEL_HELP, WORKERS_OPTION, check_executor,
-                        check_flight, check_positive, check_writable_dir, command, emit, fail,
-                        out, parse_vector, progress)
-from cli.scenes import build_world, scene_with_overrides
+from microbot.common import (CONTROLLER_OPTION, EXECUTOR_HELP, GLOBAL_MAP_OPTION, JSON_HELP,
+                             LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION, PROXY_OPTION,
+                             RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION, SEED_OPTION,
+                             SPACING_OPTION, VESSEL_HELP, WORKERS_OPTION, check_executor,
+                             check_flight, check_global_map, check_positive, check_proxy,
+                             check_writable_dir, command, emit, fail, out, parse_vector,
+                             progress, replan_steps)
+from microbot.scenes import build_world, scene_with_overrides
 
 
 @command
@@ -35,9 +37,12 @@ def survey(
                                        "when the robot comes this close, a."),
     spacing: float = SPACING_OPTION,
     lookahead: float = LOOKAHEAD_OPTION,
+    proxy: str = PROXY_OPTION,
+    global_map: str = GLOBAL_MAP_OPTION,
+    replan_every: Optional[int] = REPLAN_EVERY_OPTION,
     out_dir: Optional[Path] = typer.Option(None, "--out", help="Folder for trajectory.csv, "
-                                           "waypoints.csv, tour.csv, summary.json, survey.png "
-                                           "and scene.glb."),
+                                           "waypoints.csv, tour.csv, summary.json, survey.png, "
+                                           "scene.glb and view.html (interactive 3D)."),
     movie: bool = MOVIE_OPTION,
     seeds: Optional[int] = typer.Option(None, "--seeds", help="Survey once per seed, seeds "
                                         "--seed … --seed + N − 1, and report the means (the "
@@ -63,6 +68,9 @@ def survey(
     if pattern not in PATTERNS:
         fail(f"--pattern: expected {' or '.join(PATTERNS)} (got {pattern!r})")
     check_flight(controller, max_steps, seed, movie, out_dir)
+    check_proxy(proxy)
+    check_global_map(global_map)
+    replans = replan_steps(replan_every)
     for value, name in ((waypoint_spacing, "--waypoint-spacing"),
                         (visit_radius, "--visit-radius"), (spacing, "--spacing"),
                         (lookahead, "--lookahead")):
@@ -77,7 +85,8 @@ def survey(
     check_writable_dir(out_dir)
     config = SurveyConfig(pattern=pattern, max_steps=max_steps,
                           waypoint_spacing=waypoint_spacing, visit_radius=visit_radius,
-                          loop=LoopConfig(lookahead=lookahead, spacing=spacing))
+                          loop=LoopConfig(lookahead=lookahead, spacing=spacing, proxy=proxy,
+                                          global_map=global_map, replan_every=replans))
     try:
         config.validate()
     except SurveyError as exc:  # name the option as the user typed it
@@ -94,8 +103,8 @@ def survey(
     if seeds is not None:
         return _sweep(spec, vessel, list(range(seed, seed + seeds)), controller, model, config,
                       out_dir, backend, workers, ray_address, as_json)
-    world = build_world(spec)
-    with progress() as bar:
+    world = build_world(spec, as_json)
+    with progress(as_json) as bar:
         task = bar.add_task("planning the survey", total=max_steps)
         result = run_survey(world, spec, controller, policy, seed=seed, config=config,
                             on_step=lambda k: bar.update(task, completed=k),
@@ -115,7 +124,7 @@ def _sweep(spec, vessel, seed_list, controller, model, config, out_dir, backend,
     """``--seeds N``: one survey per seed on any executor, means and every run."""
     from planner.evaluation.sweeps import survey_sweep
 
-    with progress() as bar:
+    with progress(as_json) as bar:
         task = bar.add_task(f"surveying ({len(seed_list)} seeds)", total=len(seed_list))
         result = survey_sweep(spec, seed_list, controller, str(model) if model else None,
                               config, backend, workers, ray_address,

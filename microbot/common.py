@@ -12,11 +12,19 @@ from typing import Any, Callable, Optional
 
 import typer
 from rich.console import Console
+from rich.text import Text
 
 from planner.errors import MicrobotError
 
-err = Console(stderr=True, highlight=False)
-out = Console(highlight=False)
+# markup=False: file names, values and hints from users print literally ("bad[red].yaml",
+# "pip install 'microbot[ray]'"); styles come only from Text objects built here.
+err = Console(stderr=True, highlight=False, markup=False)
+out = Console(highlight=False, markup=False)
+
+
+def report_error(message: str, label: str = "error") -> None:
+    """One line on stderr: a bold red label, then the message exactly as written."""
+    err.print(Text.assemble((f"{label}:", "bold red"), " ", message), soft_wrap=True)
 
 
 def fail(message: str) -> None:
@@ -182,11 +190,10 @@ def command(fn: Callable) -> Callable:
         try:
             return fn(*args, **kwargs)
         except MicrobotError as exc:
-            err.print(f"[bold red]error:[/] {exc}", soft_wrap=True)
+            report_error(str(exc))
             raise typer.Exit(2)
         except MemoryError:
-            err.print("[bold red]error:[/] out of memory: try a coarser --spacing or a smaller "
-                      "scene", soft_wrap=True)
+            report_error("out of memory: try a coarser --spacing or a smaller scene")
             raise typer.Exit(2)
         except KeyboardInterrupt:
             err.print("interrupted")
@@ -196,27 +203,28 @@ def command(fn: Callable) -> Callable:
         except Exception as exc:  # a bug in microbot, not the user's input
             if os.environ.get("MICROBOT_DEBUG"):
                 raise
-            err.print(f"[bold red]internal error:[/] {type(exc).__name__}: {exc} "
-                      "(set MICROBOT_DEBUG=1 for a traceback)", soft_wrap=True)
+            report_error(f"{type(exc).__name__}: {exc} (set MICROBOT_DEBUG=1 for a traceback)",
+                         label="internal error")
             raise typer.Exit(1)
 
     return wrapper
 
 
-def progress(transient: bool = True, disable: Optional[bool] = None):
-    """A rich progress bar on stderr, shown only when stderr is a terminal."""
+def progress(as_json: bool = False, transient: bool = True):
+    """A rich progress bar on stderr, shown only when stderr is a terminal and the command
+    does not print JSON (a script that reads stdout should see no bar on its stderr either)."""
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
                                TimeElapsedColumn, TimeRemainingColumn)
 
-    if disable is None:
-        disable = not err.is_terminal
+    disable = as_json or not err.is_terminal
     return Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("{task.description}", style="bold", markup=False), BarColumn(), MofNCompleteColumn(),
         TimeElapsedColumn(), TimeRemainingColumn(), console=err, transient=transient,
         disable=disable,
     )
 
 
 # Options shared by several commands, with the help text users see.
-VESSEL_HELP = "Scene file (YAML, docs/method.md §9): vessel, cells, flow, robot, start, target."
+VESSEL_HELP = ("Scene file (YAML, docs/method.md §9: vessel, cells, flow, robot, start, target), "
+               "or the name of a bundled scene (microbot scenes lists them).")
 JSON_HELP = "Print exactly one JSON object on stdout and nothing else there."

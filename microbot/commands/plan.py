@@ -7,12 +7,12 @@ from typing import Optional
 
 import typer
 
-from cli.common import (CONTROLLER_OPTION, GLOBAL_MAP_OPTION, JSON_HELP, LOOKAHEAD_OPTION,
+from microbot.common import (CONTROLLER_OPTION, GLOBAL_MAP_OPTION, JSON_HELP, LOOKAHEAD_OPTION,
                         MODEL_OPTION, MOVIE_OPTION, PROXY_OPTION, REPLAN_EVERY_OPTION,
                         SEED_OPTION, SPACING_OPTION, VESSEL_HELP, check_flight,
                         check_global_map, check_positive, check_proxy, check_writable_dir,
                         command, emit, fail, out, parse_vector, progress, replan_steps)
-from cli.scenes import build_world, scene_with_overrides
+from microbot.scenes import build_world, scene_with_overrides
 
 
 @command
@@ -27,8 +27,9 @@ def plan(
                                   "lasts robot.control_dt τ)."),
     controller: str = CONTROLLER_OPTION,
     model: Optional[Path] = MODEL_OPTION,
-    out_dir: Optional[Path] = typer.Option(None, "--out", help="Folder for trajectory.csv, "
-                                           "path.csv, summary.json, plan.png and scene.glb."),
+    out_dir: Optional[Path] = typer.Option(
+        None, "--out", help="Folder for trajectory.csv, path.csv, summary.json, plan.png, "
+        "scene.glb and view.html (interactive 3D)."),
     movie: bool = MOVIE_OPTION,
     spacing: float = SPACING_OPTION,
     lookahead: float = LOOKAHEAD_OPTION,
@@ -63,16 +64,18 @@ def plan(
         from planner.local.policy_io import load_policy
 
         policy = load_policy(model)  # before any slow work: a bad model fails fast
-    world = build_world(spec)
+    world = build_world(spec, as_json)
     reason = world.why_infeasible(spec.target)
     if reason:
         fail(f"target {tuple(spec.target)} is {reason}")
     loop = LoopConfig(max_steps=max_steps, lookahead=lookahead, spacing=spacing, proxy=proxy,
                       global_map=global_map, replan_every=replans)
-    with progress() as bar:
-        task = bar.add_task("flying", total=max_steps)
-        result = run_hierarchical(world, spec, controller, policy, seed=seed, loop=loop,
-                                  on_step=lambda k: bar.update(task, completed=k))
+    with progress(as_json) as bar:
+        # The lattice and Dijkstra come first (seconds on big vessels), then the flight.
+        task = bar.add_task("planning the global path", total=max_steps)
+        result = run_hierarchical(
+            world, spec, controller, policy, seed=seed, loop=loop,
+            on_step=lambda k: bar.update(task, completed=k, description="flying"))
     # No wall-clock times here: the same scene, seed and options give the same JSON.
     plan_facts = {k: v for k, v in result.plan.summary().items() if not k.endswith("seconds")}
     summary = {**result.summary(), "seed": seed, "scene": str(vessel),

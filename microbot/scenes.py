@@ -23,13 +23,13 @@ def scene_with_overrides(
     return spec.with_overrides(**changes) if changes else spec
 
 
-def build_world(spec: SceneSpec) -> World:
+def build_world(spec: SceneSpec, as_json: bool = False) -> World:
     """Place the cells (with a progress bar on long placements) and index them."""
-    from cli.common import progress
+    from microbot.common import progress
 
     if spec.rbc.volume_fraction <= 0 or spec.vessel.kind == "free":
         return World.from_scene(spec)
-    with progress() as bar:
+    with progress(as_json) as bar:
         task = bar.add_task("placing cells", total=100)
         world = World.from_scene(
             spec, progress=lambda f: bar.update(task, completed=round(100 * f))

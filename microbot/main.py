@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import typer
 
-from cli.commands.evaluate import evaluate
-from cli.commands.plan import plan
-from cli.commands.scene import scene
-from cli.commands.simulate import simulate
-from cli.commands.shortest_path import shortest_path
-from cli.commands.survey import survey
-from cli.commands.train import train
+from microbot.commands.evaluate import evaluate
+from microbot.commands.plan import plan
+from microbot.commands.scene import scene
+from microbot.commands.scenes import scenes
+from microbot.commands.simulate import simulate
+from microbot.commands.shortest_path import shortest_path
+from microbot.commands.survey import survey
+from microbot.commands.train import train
 
 app = typer.Typer(
     name="microbot",
@@ -28,6 +29,7 @@ app = typer.Typer(
 app.command("plan")(plan)
 app.command("evaluate")(evaluate)
 app.command("scene")(scene)
+app.command("scenes")(scenes)
 app.command("simulate")(simulate)
 app.command("shortest-path")(shortest_path)
 app.command("survey")(survey)

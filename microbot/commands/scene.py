@@ -7,8 +7,8 @@ from typing import Optional
 
 import typer
 
-from cli.common import JSON_HELP, VESSEL_HELP, check_writable_file, command, emit, out
-from cli.scenes import build_world, scene_with_overrides
+from microbot.common import JSON_HELP, VESSEL_HELP, check_writable_file, command, emit, out
+from microbot.scenes import build_world, scene_with_overrides
 
 
 @command
@@ -32,7 +32,7 @@ def scene(
         raise_format(export)
     check_writable_file(export, "--export")
     spec = scene_with_overrides(vessel)
-    world = build_world(spec)
+    world = build_world(spec, as_json)
     result = {
         "kind": spec.vessel.kind,
         "vessel_volume": world.vessel.volume if not world.vessel.is_free else None,

@@ -9,9 +9,9 @@ from typing import Optional
 import numpy as np
 import typer
 
-from cli.common import (JSON_HELP, VESSEL_HELP, check_writable_file, command, emit, fail, out,
+from microbot.common import (JSON_HELP, VESSEL_HELP, check_writable_file, command, emit, fail, out,
                         parse_vector, progress)
-from cli.scenes import build_world, scene_with_overrides
+from microbot.scenes import build_world, scene_with_overrides
 
 CSV_COLUMNS = ["robot", "step", "t", "x", "y", "z", "px", "py", "pz", "collisions"]
 
@@ -56,7 +56,7 @@ def simulate(
     p0 = parse_vector(orientation, "--orientation")
     if p0 is not None and np.linalg.norm(p0) == 0:
         fail("--orientation: must be a non-zero vector")
-    world = build_world(spec)
+    world = build_world(spec, as_json)
     reason = world.why_infeasible(spec.start)
     if reason:
         fail(f"start {tuple(spec.start)} is {reason}")
@@ -79,7 +79,7 @@ def simulate(
     def run(writer) -> None:
         if writer:
             writer.writerows(rows(0))
-        with progress() as bar:
+        with progress(as_json) as bar:
             task = bar.add_task("simulating", total=steps)
             for k in range(1, steps + 1):
                 sim.step(state, act, rngs)

@@ -7,7 +7,7 @@ from typing import List, Optional
 
 import typer
 
-from cli.common import (EXECUTOR_HELP, GLOBAL_MAP_OPTION, JSON_HELP, MODEL_OPTION, PROXY_OPTION,
+from microbot.common import (EXECUTOR_HELP, GLOBAL_MAP_OPTION, JSON_HELP, MODEL_OPTION, PROXY_OPTION,
                         RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION, WORKERS_OPTION,
                         check_executor, check_global_map, check_proxy, check_writable_dir,
                         command, emit, fail, out, progress, replan_steps)
@@ -103,7 +103,7 @@ def evaluate(
 
         load_policy(model)  # a missing or corrupt model fails now, not an hour in
     cases = [c for name in names for c in SUITES[name].cases(seeds)]
-    with progress() as bar:
+    with progress(as_json) as bar:
         task = bar.add_task("evaluating", total=len(cases))
         rows = evaluate_cases(cases, controllers, str(model) if model else None, spacing,
                               on_result=lambda _: bar.advance(task), backend=backend,
@@ -156,16 +156,16 @@ def _study(study, suite, seeds, controller, model, spacing, out_dir, pairs, vess
         from planner.local.policy_io import load_policy
 
         policy = load_policy(model)  # a missing or corrupt model fails now, not an hour in
-    with progress() as bar:
+    with progress(as_json) as bar:
         if study == "fig6":
-            from cli.scenes import build_world
+            from microbot.scenes import build_world
             from planner.config import load_scene
             from planner.evaluation.studies import FIG6_BUDGET, run_fig6
 
             spec = load_scene(vessel or DEFAULT_FIG6_VESSEL)
             if spec.vessel.kind == "free":
                 fail(f"--vessel {vessel}: fig6 needs a vessel with cells, not free space")
-            world = build_world(spec)
+            world = build_world(spec, as_json)
             task = bar.add_task("fig6 pairs", total=pairs)
             result = run_fig6(world, spec, controllers, policy, pairs=pairs, seed=seed,
                               max_steps=max_steps or FIG6_BUDGET, spacing=spacing,

@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from cli.common import JSON_HELP, check_writable_dir, command, emit, err, fail, out
+from microbot.common import JSON_HELP, check_writable_dir, command, emit, err, fail, out
 
 
 @command
@@ -98,7 +98,7 @@ def _progress(disable: bool):
                                TimeElapsedColumn, TimeRemainingColumn)
 
     return Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+        TextColumn("{task.description}", style="bold", markup=False), BarColumn(), MofNCompleteColumn(),
         TimeElapsedColumn(), TimeRemainingColumn(),
         TextColumn("{task.fields[info]}", markup=False),
         console=err, transient=False, disable=disable,
