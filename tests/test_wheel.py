@@ -49,6 +49,15 @@ def fresh_env(tmp_path_factory, wheel) -> Path:
     return root
 
 
+def test_every_package_of_the_tree_is_listed_for_the_wheel():
+    import tomllib
+
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    tree = {str(p.parent.relative_to(REPO)).replace("/", ".")
+            for root in ("planner", "microbot") for p in (REPO / root).rglob("__init__.py")}
+    assert tree <= listed, f"packages missing from pyproject.toml: {sorted(tree - listed)}"
+
+
 def test_wheel_holds_policy_scenes_and_named_cli(wheel):
     names = zipfile.ZipFile(wheel).namelist()
     assert "planner/models/policy.safetensors" in names

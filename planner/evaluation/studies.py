@@ -29,7 +29,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from planner.config import FlowSpec, RobotSpec, SceneSpec, VesselSpec
+from planner.config import FlowKind, FlowSpec, RobotSpec, SceneSpec, VesselSpec
 from planner.errors import MicrobotError, PlanningError
 from planner.evaluation.suites import FREE_TARGETS, random_direction
 
@@ -221,7 +221,7 @@ def free_settings(study: str, seed: int = 0) -> list[tuple[str, RobotSpec, FlowS
         out = [("no flow", base, FlowSpec())]
         for f in (0.5, 0.8):
             out.append((f"|u| = {f:g} v_sp", base,
-                        FlowSpec("uniform", tuple(float(c) for c in f * base.v_sp * v))))
+                        FlowSpec(FlowKind.UNIFORM, tuple(float(c) for c in f * base.v_sp * v))))
         return out
     raise StudyError(f"study: expected one of {', '.join(STUDIES)} (got {study!r})")
 
@@ -319,7 +319,7 @@ def run_free_study(study: str, controllers: tuple[str, ...], policy=None, runs: 
                                        if ok else math.nan)})
     return {"study": study, "max_steps": budget, "seed": seed, "runs": runs,
             "settings": [{"label": label, "r_vw": robot.r_vw,
-                          "flow": list(flow.velocity) if flow.kind == "uniform" else None}
+                          "flow": list(flow.velocity) if flow.kind == FlowKind.UNIFORM else None}
                          for label, robot, flow in settings],
             "rows": rows, "tracks": tracks, "summary": summary,
             "control_dt": RobotSpec().control_dt}

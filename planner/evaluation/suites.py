@@ -23,8 +23,8 @@ from typing import Iterator, Optional
 
 import numpy as np
 
-from planner.config import (CellSpec, FlowSpec, RbcSpec, RobotSpec, SceneSpec, VesselSpec,
-                            default_endpoints)
+from planner.config import (CellSpec, FlowKind, FlowSpec, RbcSpec, RobotSpec, SceneSpec,
+                            VesselSpec, default_endpoints)
 
 FREE_TARGETS = [tuple(30.0 * np.array(s)) for s in itertools.product((1, -1), repeat=3)]
 #: occluded: start-to-target distance and the blocking cell's scale (docs/method.md §8).
@@ -92,7 +92,7 @@ def _free_configs(robot=None, flow_speed=None, label=""):
         def make(i: int, t=t):
             flow = FlowSpec()
             if flow_speed is not None:
-                flow = FlowSpec("uniform", tuple(flow_speed * random_direction(8 * i + t)))
+                flow = FlowSpec(FlowKind.UNIFORM, tuple(flow_speed * random_direction(8 * i + t)))
             return SceneSpec(vessel=VesselSpec("free"), robot=robot or RobotSpec(), flow=flow,
                              start=(0.0, 0.0, 0.0), target=target)
         sign = "".join("+" if c > 0 else "-" for c in target)
@@ -104,7 +104,7 @@ def _vessel_config(vessel: VesselSpec, fraction: float, flow: Optional[FlowSpec]
     start, target = default_endpoints(vessel)
 
     def make(i: int) -> SceneSpec:
-        rbc = RbcSpec(fraction, (1.5, 2.0), 1000 + i) if fraction > 0 else RbcSpec()
+        rbc = RbcSpec(fraction, RbcSpec().scale, 1000 + i) if fraction > 0 else RbcSpec()
         return SceneSpec(vessel=vessel, rbc=rbc, flow=flow or FlowSpec(), start=start,
                          target=target)
     return make
@@ -157,7 +157,7 @@ def _vessel_flow():
     vessel = VesselSpec("straight", radius=50, length=500)
     out = []
     for label, sign in [("with", 1.0), ("against", -1.0)]:
-        flow = FlowSpec("uniform", (0.0, 0.0, sign * 0.5 * RobotSpec().v_sp))
+        flow = FlowSpec(FlowKind.UNIFORM, (0.0, 0.0, sign * 0.5 * RobotSpec().v_sp))
         out.append((f"R50-f05-{label}", _vessel_config(vessel, 0.05, flow)))
     return tuple(out)
 

@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
+from planner.config import ROBOT_RADIUS
 from planner.errors import PlanningError
 from planner.global_planner.lattice import Lattice, build_lattice
 from planner.global_planner.shortest_path import (BACKENDS, DistanceField, distance_field,
@@ -231,7 +232,7 @@ class GlobalPlanner:
     def guide_weights(self) -> sp.csr_matrix:
         """The lattice with clearance-weighted edge costs (same sparsity), built once."""
         if self._guide_weights is None:
-            g = self.guide_clearance - 1.0
+            g = self.guide_clearance - ROBOT_RADIUS
             shortfall = (g - np.minimum(self.node_clearance(), g)) / g
             penalty = (self.guide_penalty * shortfall * shortfall).astype(np.float64)
             graph = self.lattice.graph
@@ -269,7 +270,7 @@ class GlobalPlanner:
         parts = ([p[None]] if s.feasible else []) + [pts, target.point[None]]
         # The guide needs to be clear and smooth, not minimal: a few cheap refinement sweeps.
         sm = smooth_path(self.vis, np.concatenate(parts), self.lattice.spacing,
-                         cap_margin=self.guide_clearance - 1.0, sweeps=2, iters=8, tol=1e-3)
+                         cap_margin=self.guide_clearance - ROBOT_RADIUS, sweeps=2, iters=8, tol=1e-3)
         return sm.points
 
     def plan(self, start, target, guide: bool = True, lookahead: float = 12.0) -> "GlobalPlan":

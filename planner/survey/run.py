@@ -13,6 +13,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from planner.config import FlowKind
 from planner.global_planner.planner import GlobalPlanner
 from planner.local.policy_io import load_policy
 from planner.survey.config import SurveyConfig, SurveyError
@@ -92,7 +93,7 @@ def run_survey(world, scene, controller: str = "greedy", policy=None, seed: int 
 
     with stage("coverage", "measuring coverage"):
         rec = flight.record.arrays()
-        flow = (flight.sim.flow_velocity(rec["position"]) if scene.flow.kind != "none"
+        flow = (flight.sim.flow_velocity(rec["position"]) if scene.flow.kind != FlowKind.NONE
                 else None)
         directions = frame_directions(rec["orientation"], flow, scene.robot.v_sp)
         seen, new = sensor_coverage(lat, rec["position"], directions, cfg.reach)

@@ -23,6 +23,7 @@ import numpy as np
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
+from planner.config import ROBOT_RADIUS
 from planner.survey.config import SurveyConfig, SurveyError
 
 
@@ -111,7 +112,7 @@ def helix_points(vessel, cell: float, step: float, margin: float) -> np.ndarray:
     goes up, the next down, and so on. Points are ``step`` apart along each helix (a).
     """
     length = vessel.length
-    r_max = vessel.max_radius() - 1.0
+    r_max = vessel.max_radius() - ROBOT_RADIUS
     rings = max(1, int(math.ceil(r_max / cell)))
     z0, z1 = min(margin, 0.5 * length), max(length - margin, 0.5 * length)
     out = []
@@ -122,7 +123,7 @@ def helix_points(vessel, cell: float, step: float, margin: float) -> np.ndarray:
         n = int(max(64, 64 * turns * max(1.0, frac * r_max / cell)))
         z = np.linspace(z0, z1, n)
         theta = 2 * np.pi * (z - z0) / cell + k * np.pi / rings
-        rho = frac * (vessel.section_radius(z) - 1.0)
+        rho = frac * (vessel.section_radius(z) - ROBOT_RADIUS)
         off = vessel.axis_offset(z)
         pts = np.stack([off[:, 0] + rho * np.cos(theta), off[:, 1] + rho * np.sin(theta), z], 1)
         arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])

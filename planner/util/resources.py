@@ -16,28 +16,33 @@ from pathlib import Path
 SCENE_SUFFIX = ".yaml"
 
 
-def _folder(package: str, checkout_name: str) -> Path:
+def _folder(package: str, checkout_name: str):
+    """The resource folder as a Traversable (a Path in a checkout)."""
     try:
-        root = importlib.resources.files(package)
+        return importlib.resources.files(package)
     except ModuleNotFoundError:
         return Path(__file__).resolve().parents[2] / checkout_name
-    # Wheels install unpacked, so the resource folder is a real directory.
-    return Path(str(root))
 
 
-def scenes_folder() -> Path:
-    """The folder of the bundled scene files."""
+def _file(package: str, checkout_name: str, name: str) -> Path:
+    # Installed wheels are unpacked, so a resource file is a real file on disk; the mapped
+    # folders hold no __init__.py, and joinpath on such a namespace package yields a Path.
+    return Path(str(_folder(package, checkout_name).joinpath(name)))
+
+
+def scenes_folder():
+    """The folder of the bundled scene files (a Traversable)."""
     return _folder("planner.scenes", "data")
 
 
-def models_folder() -> Path:
-    """The folder of the shipped policy, its model card and its training config."""
+def models_folder():
+    """The folder of the shipped policy, its model card and its training config (a Traversable)."""
     return _folder("planner.models", "models")
 
 
 def default_policy_path() -> Path:
     """The shipped policy file (safetensors)."""
-    return models_folder() / "policy.safetensors"
+    return _file("planner.models", "models", "policy.safetensors")
 
 
 def bundled_scene_names() -> list[str]:
@@ -45,7 +50,8 @@ def bundled_scene_names() -> list[str]:
     folder = scenes_folder()
     if not folder.is_dir():
         return []
-    return sorted(p.name[: -len(SCENE_SUFFIX)] for p in folder.glob("*" + SCENE_SUFFIX))
+    return sorted(p.name[: -len(SCENE_SUFFIX)] for p in folder.iterdir()
+                  if p.name.endswith(SCENE_SUFFIX))
 
 
 def bundled_scene(name: str) -> Path | None:
@@ -53,7 +59,7 @@ def bundled_scene(name: str) -> Path | None:
     stem = name[: -len(SCENE_SUFFIX)] if name.endswith(SCENE_SUFFIX) else name
     if not stem or "/" in stem or "\\" in stem:
         return None
-    path = scenes_folder() / (stem + SCENE_SUFFIX)
+    path = _file("planner.scenes", "data", stem + SCENE_SUFFIX)
     return path if path.is_file() else None
 
 
