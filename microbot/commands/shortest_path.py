@@ -106,13 +106,16 @@ def shortest_path(
     if benchmark:
         from planner.global_planner.backend_comparison import compare_backends
 
-        planner = GlobalPlanner.build(world, spacing, endpoints=endpoints)
+        with progress(as_json) as bar:
+            bar.add_task("building the lattice", total=None)
+            planner = GlobalPlanner.build(world, spacing, endpoints=endpoints)
         result = compare_backends(planner, spec.start, spec.target, BACKENDS)
         emit(result, as_json, _render_benchmark)
         return
 
-    planner = GlobalPlanner.build(world, spacing, endpoints=endpoints,
-                                  backend=backend)
+    with progress(as_json) as bar:  # seconds on big vessels: say what is happening
+        bar.add_task("building the lattice", total=None)
+        planner = GlobalPlanner.build(world, spacing, endpoints=endpoints, backend=backend)
     if pairs is not None:
         from planner.global_planner.pairs import random_pairs, write_pairs
 
@@ -125,7 +128,9 @@ def shortest_path(
         emit(result, as_json, _render_pairs)
         return
 
-    plan = planner.plan(spec.start, spec.target, guide=False)
+    with progress(as_json) as bar:
+        bar.add_task("Dijkstra and smoothing", total=None)
+        plan = planner.plan(spec.start, spec.target, guide=False)
     result = plan.summary()
 
     def write(folder: Path) -> dict:
