@@ -22,9 +22,10 @@ import torch
 
 from planner.errors import MicrobotError, ModelError
 from planner.local.networks import Actor, NetworkConfig
+from planner.util.resources import default_policy_path
 
 FORMAT = "microbot-policy"
-DEFAULT_MODEL = Path(__file__).resolve().parents[2] / "models" / "policy.safetensors"
+DEFAULT_MODEL = default_policy_path()
 
 
 @dataclass
