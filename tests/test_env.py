@@ -140,8 +140,11 @@ def test_the_scene_keyword_picks_world_robot_and_flow(tmp_path):
     assert split_observation(obs["observation"], 11)[0].any()  # walls within the sensor
     free = MicrorobotGoalEnv(scene="free")
     assert free.world.vessel.is_free
-    bundled = MicrorobotGoalEnv(scene="data/train-r12-f10.yaml", max_distance=6)
-    assert len(bundled.world.cells) > 0
+    in_checkout = MicrorobotGoalEnv(scene="data/train-r12-f10.yaml", max_distance=6)
+    assert len(in_checkout.world.cells) > 0
+    bundled = MicrorobotGoalEnv(scene="train-r12-f10", max_distance=6)  # by name, any folder
+    assert bundled.world.vessel.spec == in_checkout.world.vessel.spec
+    np.testing.assert_array_equal(bundled.world.cells.centers, in_checkout.world.cells.centers)
 
 
 @pytest.mark.parametrize("kwargs, message", [

@@ -128,3 +128,30 @@ def test_the_documented_example_runs(tmp_path, monkeypatch):
     obs, _ = scope["env"].reset(seed=2)
     np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0],
                                   model.predict(obs, deterministic=True)[0])
+
+
+def test_batch_statistics_normalise_with_the_batch_even_in_inference():
+    _require_sb3()
+    import gymnasium as gym
+    from stable_baselines3 import DDPG, HerReplayBuffer
+
+    from planner.train.sb3 import sensor_policy_kwargs
+
+    env = gym.make("microbot/GoalNav-v0", scene="data/train-r12-f10.yaml", max_distance=10)
+    model = DDPG("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer, buffer_size=1000,
+                 policy_kwargs=sensor_policy_kwargs(env, batch_statistics=True), seed=0)
+    model.policy.set_training_mode(False)
+    for net in (model.actor, model.actor_target, model.critic_target):
+        extractor = net.features_extractor
+        assert extractor.trunk.training and not net.training
+    bn = model.actor.features_extractor.trunk.bn2
+    bn.running_mean.fill_(5.0)  # would wreck an inference-mode forward
+    obs = [env.reset(seed=s)[0] for s in range(4)]
+    batch = {k: np.stack([o[k] for o in obs]) for k in obs[0]}
+    first, _ = model.predict(batch, deterministic=True)
+    model.policy.set_training_mode(True)
+    with torch.no_grad():
+        tensors, _ = model.policy.obs_to_tensor(batch)
+        again = model.actor(tensors).numpy()
+    np.testing.assert_allclose(first, again, atol=1e-6)
+    assert float(bn.running_mean.mean()) == 5.0  # batch statistics leave the running ones alone

@@ -67,10 +67,12 @@ def split_observation(observation: np.ndarray, sensor_width: int) -> tuple[np.nd
 
 
 def scene_world(scene: str | Path) -> tuple[World, RobotSpec, FlowSpec]:
-    """World, robot and flow of a scene: ``"free"`` (free space) or a scene YAML file.
+    """World, robot and flow of a scene: ``"free"`` (free space), a scene YAML file, or the
+    name of a bundled scene (``"curved"``, ``"train-r12-f10.yaml"``; an existing path wins).
 
     A relative path that does not exist from the working folder is also looked up from the
-    top of the checkout, as ``microbot train`` does, so ``"data/curved.yaml"`` works anywhere.
+    top of the checkout, as ``microbot train`` does, so ``"data/curved.yaml"`` works from any
+    folder of a checkout.
 
     Raises
     ------
@@ -108,8 +110,8 @@ class MicrorobotGoalEnv(gym.Env):
     sensor_pixel : float
         Voxel size U, a.
     scene : str or Path, optional
-        ``"free"`` or a scene YAML file (see :func:`scene_world`); gives the world, the robot
-        and the background flow. Not together with ``world``.
+        ``"free"``, a scene YAML file or a bundled scene's name (see :func:`scene_world`);
+        gives the world, the robot and the background flow. Not together with ``world``.
     flow : FlowSpec, optional
         Background flow; defaults to the scene's (none without a scene).
     """

@@ -85,13 +85,20 @@ class SensorExtractor(BaseFeaturesExtractor):
         Voxel size U of the env's sensor, a (sets the goal input's reach U W / 2).
     conv1_filters, conv2_filters, goal_units : int
         Network sizes (defaults: SI 3.1).
+    batch_statistics : bool
+        Normalise with the statistics of the batch at hand, in training and in inference
+        alike, and keep no running averages (off: PyTorch's usual running averages in
+        inference). Where every frame is alike — free space, where all are empty — the
+        running variances are ~0 and a lagging running mean, amplified by 1/√ε, saturates
+        the networks SB3 runs in inference mode: the target networks and the acting actor.
+        microbot's trainer has its targets normalise with their own batch for that reason.
 
     The output, shape (B, 64 ⌈⌈W/2⌉/2⌉³ + goal_units), is the trunk's image features followed
     by the ReLU'd goal embedding — the input of SI 3.1's merge layer.
     """
 
     def __init__(self, observation_space, sensor_pixel: float = 2.5, conv1_filters: int = 32,
-                 conv2_filters: int = 64, goal_units: int = 32):
+                 conv2_filters: int = 64, goal_units: int = 32, batch_statistics: bool = False):
         n = int(observation_space["observation"].shape[0])
         width = round((n - 3) ** (1 / 3))
         if width**3 + 3 != n:
@@ -103,6 +110,19 @@ class SensorExtractor(BaseFeaturesExtractor):
         self.reach = 0.5 * width * float(sensor_pixel)
         self.trunk = Trunk(cfg)
         self.goal = nn.Linear(6, goal_units)
+        self.batch_statistics = bool(batch_statistics)
+        if self.batch_statistics:
+            for module in self.trunk.modules():
+                if isinstance(module, nn.BatchNorm3d):
+                    module.momentum = 0.0  # batch statistics leave the running ones alone
+
+    def train(self, mode: bool = True):
+        """As :meth:`torch.nn.Module.train`; with ``batch_statistics`` the trunk stays in
+        training mode (its batch norm then always uses the batch's statistics)."""
+        super().train(mode)
+        if self.batch_statistics:
+            self.trunk.train(True)
+        return self
 
     def forward(self, observations: dict[str, torch.Tensor]) -> torch.Tensor:
         obs = observations["observation"]
@@ -115,7 +135,8 @@ class SensorExtractor(BaseFeaturesExtractor):
 
 
 def sensor_policy_kwargs(env: Any = None, *, sensor_pixel: float | None = None,
-                         network: NetworkConfig = NetworkConfig()) -> dict[str, Any]:
+                         network: NetworkConfig = NetworkConfig(),
+                         batch_statistics: bool = False) -> dict[str, Any]:
     """``policy_kwargs`` for SB3's DDPG/TD3/SAC ``MultiInputPolicy``: SI 3.1's networks.
 
     Parameters
@@ -126,6 +147,8 @@ def sensor_policy_kwargs(env: Any = None, *, sensor_pixel: float | None = None,
         Voxel size U, a, when no env is given (default 2.5).
     network : NetworkConfig
         Filter and layer sizes (``sensor_width`` is read from the env's observation).
+    batch_statistics : bool
+        See :class:`SensorExtractor`.
     """
     if sensor_pixel is None:
         sensor = getattr(getattr(env, "unwrapped", env), "sensor", None)
@@ -137,6 +160,7 @@ def sensor_policy_kwargs(env: Any = None, *, sensor_pixel: float | None = None,
             "conv1_filters": network.conv1_filters,
             "conv2_filters": network.conv2_filters,
             "goal_units": network.goal_units,
+            "batch_statistics": bool(batch_statistics),
         },
         "net_arch": [network.merge_units],
     }
