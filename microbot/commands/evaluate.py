@@ -123,7 +123,7 @@ def evaluate(
     emit(result, as_json, _render)
 
 
-DEFAULT_FIG6_VESSEL = Path(__file__).resolve().parents[2] / "data" / "train-r50-f10.yaml"
+DEFAULT_FIG6_VESSEL = "train-r50-f10"  # a bundled scene: found from any folder
 
 
 def _study(study, suite, seeds, controller, model, spacing, out_dir, pairs, vessel, seed,

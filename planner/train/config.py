@@ -18,6 +18,7 @@ import yaml
 
 from planner.errors import MicrobotError
 from planner.local.networks import NetworkConfig
+from planner.util.textfile import read_text
 
 #: The SI's training environments: five cylinders of height 100 and free space.
 SI_ENVIRONMENTS = (
@@ -197,10 +198,9 @@ class TrainConfig:
     @staticmethod
     def load(path: str | Path) -> "TrainConfig":
         path = Path(path)
+        text = read_text(path, "config file", MicrobotError)  # a folder or bad bytes: one line
         try:
-            data = yaml.safe_load(path.read_text())
-        except FileNotFoundError:
-            raise MicrobotError(f"{path}: no such config file") from None
+            data = yaml.safe_load(text)
         except yaml.YAMLError:
             raise MicrobotError(f"{path}: not valid YAML") from None
         if data is None:

@@ -64,8 +64,15 @@ def bundled_scene(name: str) -> Path | None:
 
 
 def resolve_scene_path(text: str | Path) -> Path | None:
-    """What ``--vessel TEXT`` names: an existing path wins, then a bundled scene; else None."""
+    """What ``--vessel TEXT`` names: an existing path wins, then a bundled scene; else None.
+
+    ``data/NAME.yaml`` (how the repository's own configs name its scenes) is the bundled
+    ``NAME`` when no such file lies under the working folder, so those configs work from any
+    folder and from an installed wheel.
+    """
     path = Path(text)
     if path.exists():
         return path
+    if not path.is_absolute() and path.parent == Path("data"):
+        return bundled_scene(path.name)
     return bundled_scene(str(text))
