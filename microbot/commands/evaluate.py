@@ -82,8 +82,12 @@ def evaluate(
         if replan_every is not None:
             fail("--replan-every: the studies re-plan only when the robot stalls or strays; "
                  "drop --replan-every")
+        if backend != "serial" or workers is not None or ray_address is not None:
+            fail("--backend/--workers/--ray-address: the studies run serially; drop them")
         return _study(study, suite, seeds, controller, model, spacing, out_dir, pairs, vessel,
                       seed, max_steps, as_json)
+    if max_steps is not None:
+        fail("--max-steps: sets a study's budget; the suites keep the protocol's budgets")
     names = list(suite) if suite else list(SUITES)
     for name in names:
         if name not in SUITES:
