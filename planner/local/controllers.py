@@ -119,6 +119,10 @@ def make_controller(kind: str, sim: Simulator, policy: Policy | None = None):
             from planner.local.policy_io import load_policy
 
             policy = load_policy()
+        from planner.local.policy_controller import FramedPolicyController, needs_framed_controller
+
+        if needs_framed_controller(policy):  # goal-aligned frame or residual action
+            return FramedPolicyController(policy, sim)
         return PolicyController(policy, sim)
     raise ValueError(f"unknown controller {kind!r}; expected one of {', '.join(CONTROLLERS)}")
 

@@ -8,7 +8,11 @@ rebuilt from the file alone, without the trainer's configuration code.
 Metadata (all strings): ``format = microbot-policy``, ``network`` (JSON of
 :class:`~planner.local.networks.NetworkConfig`), ``sensor_pixel`` (a), ``v_sp`` and
 ``w_max`` (the robot the policy was trained for, a/τ and rad/τ), ``success_radius`` (a),
-plus free-form training facts.
+plus free-form training facts. Since the goal-aligned frame (docs/method.md §1, §3, §5) also
+``frame`` (``authors`` | ``goal-aligned``), ``sensor_rule`` (``cells`` | ``feasible``),
+``action`` (``plain`` | ``residual``) and ``residual_scale`` (ρ) with ``greedy_turn`` (rad per
+step at |w| = 1 for the training robot); a file without them is the first kind: the authors'
+frame, the ``cells`` rule, a plain actor.
 """
 
 from __future__ import annotations
@@ -21,8 +25,8 @@ from typing import Any
 import torch
 
 from planner.errors import MicrobotError, ModelError
-from planner.local.networks import Actor, NetworkConfig
 from planner.util.resources import default_policy_path
+from planner.local.networks import ACTION_KINDS, Actor, NetworkConfig, ResidualActor
 
 FORMAT = "microbot-policy"
 DEFAULT_MODEL = default_policy_path()
@@ -38,15 +42,41 @@ class Policy:
     w_max: float
     success_radius: float
     info: dict[str, Any] = field(default_factory=dict)
+    frame: str = "authors"
+    """The frame of its image, goal input and action: ``authors`` or ``goal-aligned``."""
+    sensor_rule: str = "cells"
+    """The voxel rule it was trained with: ``cells`` or ``feasible``."""
 
     @property
     def network(self) -> NetworkConfig:
         return self.actor.cfg
 
+    @property
+    def action(self) -> str:
+        """``plain`` or ``residual`` (greedy plus a learned correction)."""
+        return "residual" if isinstance(self.actor, ResidualActor) else "plain"
+
+    @property
+    def residual_scale(self) -> float:
+        """ρ of a residual actor (0 for a plain one)."""
+        return float(getattr(self.actor, "rho", 0.0))
+
+    @property
+    def first_kind(self) -> bool:
+        """The first kind of policy (authors' frame, ``cells`` rule, plain actor), which
+        :class:`planner.local.controllers.PolicyController` drives."""
+        return self.frame == "authors" and self.action == "plain" and self.sensor_rule == "cells"
+
+
+FRAMES = ("authors", "goal-aligned")
+SENSOR_RULES = ("cells", "feasible")
+
 
 def save_policy(path: str | Path, actor: Actor, sensor_pixel: float, v_sp: float,
-                w_max: float, success_radius: float, info: dict[str, Any] | None = None) -> None:
-    """Write an actor as a policy file, atomically."""
+                w_max: float, success_radius: float, info: dict[str, Any] | None = None,
+                frame: str = "authors", sensor_rule: str = "cells") -> None:
+    """Write an actor as a policy file, atomically. A first-kind policy (authors' frame,
+    ``cells`` rule, plain actor) is written with the first format's metadata only."""
     from safetensors.torch import save_file
 
     from planner.util.atomic import atomic_path
@@ -60,6 +90,15 @@ def save_policy(path: str | Path, actor: Actor, sensor_pixel: float, v_sp: float
         "success_radius": repr(float(success_radius)),
         "info": json.dumps(info or {}),
     }
+    residual = isinstance(actor, ResidualActor)
+    if residual or frame != "authors" or sensor_rule != "cells":
+        meta.update({
+            "frame": frame,
+            "sensor_rule": sensor_rule,
+            "action": "residual" if residual else "plain",
+            "residual_scale": repr(float(getattr(actor, "rho", 0.0))),
+            "greedy_turn": repr(float(getattr(actor, "turn", 0.0))),
+        })
     tensors = {k: v.detach().cpu().contiguous() for k, v in actor.state_dict().items()}
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp), metadata=meta)
@@ -118,9 +157,29 @@ def _load_safetensors(path: Path, expect: NetworkConfig | None) -> Policy:
         v_sp, w_max = float(meta["v_sp"]), float(meta["w_max"])
         radius = float(meta["success_radius"])
         info = json.loads(meta.get("info", "{}"))
+        kind = _kind(meta, str(path))
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelError(f"{path}: policy metadata is incomplete or corrupt ({exc})") from None
-    return Policy(_build_actor(path, cfg, tensors, expect), pixel, v_sp, w_max, radius, info)
+    actor = _build_actor(path, cfg, tensors, expect, kind)
+    return Policy(actor, pixel, v_sp, w_max, radius, info, kind["frame"], kind["sensor_rule"])
+
+
+def _kind(meta: dict[str, Any], source: str) -> dict[str, Any]:
+    """Frame, sensor rule, action kind, ρ and greedy turn from metadata (a policy file's or
+    a checkpoint's config); absent keys mean the first kind."""
+    kind = {
+        "frame": str(meta.get("frame", "authors")),
+        "sensor_rule": str(meta.get("sensor_rule", "cells")),
+        "action": str(meta.get("action", "plain")),
+        "residual_scale": float(meta.get("residual_scale", 0.0)),
+        "greedy_turn": float(meta.get("greedy_turn", 2.0)),
+    }
+    for key, allowed in (("frame", FRAMES), ("sensor_rule", SENSOR_RULES),
+                         ("action", ACTION_KINDS)):
+        if kind[key] not in allowed:
+            raise ModelError(f"{source}: policy {key} {kind[key]!r} is not one of "
+                             f"{', '.join(allowed)}")
+    return kind
 
 
 def _load_checkpoint(path: Path, expect: NetworkConfig | None) -> Policy:
@@ -148,10 +207,15 @@ def _load_checkpoint(path: Path, expect: NetworkConfig | None) -> Policy:
     except MicrobotError as exc:  # sizes that build no network
         raise ModelError(str(exc)) from None
     robot = ckpt.get("robot", {"v_sp": 100.0, "w_max": 100.0})
-    actor = _build_actor(path, network, ckpt["actor"], expect)
+    config = ckpt["config"]
+    if "greedy_turn" not in config:  # the training robot's turn per step: w*_max Δt
+        config = {**config, "greedy_turn": float(robot["w_max"]) * float(
+            ckpt.get("control_dt", 0.02))}
+    kind = _kind(config, str(path))
+    actor = _build_actor(path, network, ckpt["actor"], expect, kind)
     return Policy(
         actor, pixel, float(robot["v_sp"]), float(robot["w_max"]), radius,
-        {"updates": int(ckpt.get("updates", 0))},
+        {"updates": int(ckpt.get("updates", 0))}, kind["frame"], kind["sensor_rule"],
     )
 
 
@@ -176,14 +240,18 @@ def checkpoint_network(ckpt: dict[str, Any], source: str = "checkpoint") -> Netw
     return NetworkConfig.from_dict(flat, source)
 
 
-def _build_actor(path: Path, cfg: NetworkConfig, tensors: dict, expect: NetworkConfig | None):
+def _build_actor(path: Path, cfg: NetworkConfig, tensors: dict, expect: NetworkConfig | None,
+                 kind: dict[str, Any] | None = None):
     if expect is not None and cfg != expect:
         diffs = [
             f"{k} {getattr(cfg, k)} (expected {getattr(expect, k)})"
             for k in cfg.as_dict() if getattr(cfg, k) != getattr(expect, k)
         ]
         raise ModelError(f"{path}: policy was built for another network: {', '.join(diffs)}")
-    actor = Actor(cfg)
+    if kind is not None and kind["action"] == "residual":
+        actor = ResidualActor(cfg, kind["residual_scale"], kind["greedy_turn"], zero_init=False)
+    else:
+        actor = Actor(cfg)
     try:
         actor.load_state_dict(tensors, strict=True)
     except (RuntimeError, KeyError) as exc:

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from planner.local.networks import Actor, Critic, NetworkConfig
+from planner.local.networks import Actor, Critic, NetworkConfig, ResidualActor
+from planner.train.rollout import train_robot
 
 
 class Agent:
@@ -22,6 +23,8 @@ class Agent:
     ----------
     network : NetworkConfig
         Sizes of both networks (SI 3.1).
+    actor : Actor, optional
+        A ready actor (e.g. a residual one); default a fresh plain :class:`Actor`.
     actor_lr, critic_lr : float
         Adam learning rates.
     device : str
@@ -35,10 +38,11 @@ class Agent:
     """
 
     def __init__(self, network: NetworkConfig, actor_lr: float, critic_lr: float,
-                 device: str = "cpu"):
+                 device: str = "cpu", actor: Actor | None = None):
         self.network = network
         self.device = torch.device(device)
-        self.actor = Actor(network).to(self.device)
+        # The actor is built before the critic, so a plain run draws the same initial weights.
+        self.actor = (actor if actor is not None else Actor(network)).to(self.device)
         self.critic = Critic(network).to(self.device)
         # Target networks normalise with the statistics of their own batch (training mode),
         # never with running averages: in a world whose frames are all alike (free space has
@@ -64,8 +68,15 @@ class Agent:
 
     @classmethod
     def for_config(cls, cfg) -> "Agent":
-        """The agent a :class:`~planner.train.config.TrainConfig` describes."""
-        return cls(cfg.network, cfg.actor_lr, cfg.critic_lr, cfg.device)
+        """The agent a :class:`~planner.train.config.TrainConfig` describes (``action:
+        residual``: a :class:`~planner.local.networks.ResidualActor` of ρ = residual_scale
+        over the training robot's greedy turn)."""
+        actor = None
+        if cfg.action == "residual":
+            robot = train_robot(cfg)
+            actor = ResidualActor(cfg.network, cfg.residual_scale,
+                                  robot.w_max * robot.control_dt)
+        return cls(cfg.network, cfg.actor_lr, cfg.critic_lr, cfg.device, actor=actor)
 
     def tensor(self, x: np.ndarray, dtype=torch.float32) -> torch.Tensor:
         """A numpy array on the agent's device."""

@@ -74,7 +74,7 @@ def write_run(out: Path, state: dict[str, Any], replay: HindsightReplay, actor: 
     with atomic_path(out / OUTPUTS["checkpoint"]) as tmp:
         torch.save(state, tmp)
     save_policy(out / OUTPUTS["policy"], actor, cfg.sensor_pixel, robot.v_sp, robot.w_max,
-                cfg.success_radius, info=info)
+                cfg.success_radius, info=info, frame=cfg.frame, sensor_rule=cfg.sensor_rule)
 
 
 def clear_temporaries(out: Path) -> None:

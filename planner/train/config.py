@@ -49,7 +49,9 @@ class TrainConfig:
 
     # --- environments and tasks ----------------------------------------------------------------
     environments: tuple[str, ...] = SI_ENVIRONMENTS
-    """Scene files (or ``free``) to train in; robots are spread evenly over them."""
+    """Scene files (or ``free``, or ``occluded``: free space where each robot's goal, 12–30 a
+    away, hides behind a cell of its own on the straight line; planner.train.tasks) to train
+    in; robots are spread evenly over them."""
     reseed_every: int = 2000
     """Re-place a vessel's cells with a fresh seed every this many episodes in it (0: never),
     so the policy sees new cell layouts rather than memorising a few."""
@@ -129,6 +131,27 @@ class TrainConfig:
     """Tightest turn radius of the robot trained, a (SI: 1, so w*_max = v_sp / r_vw = 100
     rad/τ). The policy file records it, and the SI 3.5 mapping lets a policy trained at a
     larger radius drive a robot that can turn tighter: it then turns at most w*_max."""
+
+    # --- frame, sensor, action (docs/method.md §1, §3) ----------------------------------------------
+    frame: str = "authors"
+    """The policy's frame: ``authors`` (atan2 of p, singular at ±z; the shipped policy's) or
+    ``goal-aligned`` (e1 along the target offset ⊥ p, carried over near the axis)."""
+    sensor_rule: str = "cells"
+    """Which voxels are 1: ``cells`` (inside a non-inflated cell or outside the vessel; the
+    shipped policy's) or ``feasible`` (where a robot centre would not be feasible)."""
+    action: str = "plain"
+    """``plain`` (the SI's tanh actor) or ``residual``: greedy's deadbeat turn plus
+    ``residual_scale · tanh(f_θ)``, the output layer started at zero (docs/method.md §5)."""
+    residual_scale: float = 0.5
+    """ρ, the residual's authority (``action: residual`` only)."""
+    actor_warmup: int = 0
+    """Critic updates before the first actor step: a residual actor starts at greedy and
+    should not move on a critic that has not yet learnt anything."""
+    collision_cost: float = 0.0
+    """Reward subtracted on a control step with at least one collision (0: the SI's 0/1)."""
+    caps_temporal: float = 0.0
+    """Weight of CAPS's temporal smoothness term in the actor loss: the mean squared change
+    of the world-frame turn vector w1 e1 + w2 e2 from s to s' (0: off)."""
 
     # --- sensor and networks ---------------------------------------------------------------------
     sensor_pixel: float = 2.5
@@ -250,6 +273,16 @@ class TrainConfig:
                 refuse(key, "must be in [0, 1]")
         if self.device not in ("cpu", "cuda"):
             refuse("device", "must be cpu or cuda")
+        choices = {"frame": ("authors", "goal-aligned"), "sensor_rule": ("cells", "feasible"),
+                   "action": ("plain", "residual")}
+        for key, allowed in choices.items():
+            if getattr(self, key) not in allowed:
+                refuse(key, f"must be one of {', '.join(allowed)}")
+        if not 0 < self.residual_scale <= 2:
+            refuse("residual_scale", "must be in (0, 2]")
+        for key in ("actor_warmup", "collision_cost", "caps_temporal"):
+            if getattr(self, key) < 0:
+                refuse(key, "must be >= 0")
         # The loop waits for max(learning_starts, batch_size) transitions before updating and
         # stores whole episodes: a memory too small for either never lets it start.
         if self.learning_starts > self.replay_size:

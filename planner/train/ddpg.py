@@ -34,7 +34,8 @@ from planner.train.checkpoint import (FORMAT, OUTPUTS, check_network, clear_temp
                                       load_replay, read_checkpoint, restore_rngs, rng_states,
                                       write_run)
 from planner.train.config import TrainConfig
-from planner.train.logbook import LOG_COLUMNS, TrainingLog, evaluate, success_rate
+from planner.train.logbook import (LOG_COLUMNS, TrainingLog, evaluate, slope_at_zero,
+                                   success_rate, turn_at_zero)
 from planner.train.replay import HindsightReplay
 from planner.train.rollout import Rollout, build_worlds, train_robot
 from planner.train.update import ddpg_update
@@ -78,7 +79,8 @@ class Trainer:
         self.worlds = build_worlds(cfg)
         self.reach = 0.5 * cfg.network.sensor_width * cfg.sensor_pixel
         self.replay = HindsightReplay(cfg.replay_size, cfg.network.sensor_width, self.reach,
-                                      cfg.success_radius)
+                                      cfg.success_radius, frame=cfg.frame,
+                                      collision_cost=cfg.collision_cost)
         self.rollout = Rollout(cfg, self.worlds, self.replay, self.rngs["task_rng"],
                                self.rngs["noise_rng"], self.rngs["sim_rng"])
         self.log = TrainingLog(self.out / OUTPUTS["log"], cfg)
@@ -183,11 +185,16 @@ class Trainer:
     def _log_row(self, window: tuple[float, int], now: float) -> dict[str, float]:
         """Write the log row of the interval that began at ``window`` (time, updates)."""
         rate = (self.updates - window[1]) / max(now - window[0], 1e-9)
-        eval_success = np.nan
+        eval_success = eval_turn = np.nan
         if self.cfg.eval_every and self.updates and self.updates % self.cfg.eval_every == 0:
-            eval_success = round(evaluate(self.agent, self.worlds, self.cfg, self.reach), 4)
+            scores = evaluate(self.agent, self.worlds, self.cfg, self.reach)
+            eval_success = round(scores["success"], 4)
+            eval_turn = round(scores["turn_per_step"], 4)
+        slope = round(slope_at_zero(self.agent, self.cfg, self.reach), 4)
+        turn_zero = round(turn_at_zero(self.agent, self.cfg, self.reach), 4)
         self._logged_at = self.updates
-        return self.log.row(self.updates, self.rollout, self.wall_seconds, rate, eval_success)
+        return self.log.row(self.updates, self.rollout, self.wall_seconds, rate, eval_success,
+                            eval_turn, slope, turn_zero)
 
     # --- checkpoints --------------------------------------------------------------------------
 
@@ -233,6 +240,7 @@ class Trainer:
 
 def _summary(row: dict[str, float]) -> str:
     return (f"success {row['success_rate']:.2f}  D {row['curriculum_distance']:.1f} a  "
+            f"slope {row['slope_at_zero']:.2f}/rad  turn@0 {row['turn_at_zero']:.2f}  "
             f"{row['updates_per_second']:.1f} upd/s")
 
 

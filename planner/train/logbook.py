@@ -15,17 +15,22 @@ from typing import Sequence
 
 import numpy as np
 
-from planner.sim.dynamics import RobotState
-from planner.sim.sensor import goal_vector
+from planner.sim.dynamics import RobotState, Simulator
+from planner.sim.sensor import Sensor
 from planner.train.agent import Agent
 from planner.train.config import TrainConfig, curriculum_distance
-from planner.train.rollout import Rollout, TrainingWorld
-from planner.train.tasks import sample_tasks
+from planner.train.observe import Observer
+from planner.train.rollout import Rollout, TrainingWorld, train_robot
+from planner.train.tasks import ANCHOR_SPACING, occluded_world, sample_occluded, sample_tasks
 
 LOG_COLUMNS = [
     "updates", "episodes", "env_steps", "wall_seconds", "curriculum_distance", "success_rate",
     "mean_steps", "critic_loss", "actor_loss", "q_mean", "updates_per_second", "eval_success",
+    "eval_turn_per_step", "slope_at_zero", "turn_at_zero",
 ]
+
+#: Angle of the goal off p for the slope at zero, rad.
+SLOPE_ANGLE = 0.05
 
 #: Finished episodes the success rate and mean episode length are taken over.
 SUCCESS_WINDOW = 200
@@ -41,40 +46,85 @@ def success_rate(recent: Sequence[tuple[bool, int]]) -> float:
 
 
 def evaluate(agent: Agent, worlds: Sequence[TrainingWorld], cfg: TrainConfig, reach: float,
-             per_world: int = 16, distance: float = 12.0) -> float:
-    """Success rate of the deterministic actor (no exploration noise, Brownian noise on).
+             per_world: int = 16, distance: float = 12.0) -> dict[str, float]:
+    """The deterministic actor (no exploration noise, Brownian noise on) on fixed tasks.
 
     Parameters
     ----------
     agent : Agent
     worlds : sequence of TrainingWorld
-        Each gets ``per_world`` tasks exactly ``distance`` (a) long, drawn with a fixed seed.
+        Each gets ``per_world`` tasks exactly ``distance`` (a) long, drawn with a fixed seed
+        (an occluded world: ``per_world`` occluded tasks of its own distribution).
     cfg : TrainConfig
-        ``max_steps`` and ``success_radius`` (a).
+        ``max_steps``, ``success_radius`` (a), and the frame and sensor rule.
     reach : float
         Sensor reach for the goal input, a.
 
     Returns
     -------
-    float
-        Fraction of tasks whose robot came within the success radius.
+    dict
+        ``success``: fraction of tasks whose robot came within the success radius;
+        ``turn_per_step``: mean angle between consecutive headings (rad) while flying.
     """
     rng = np.random.default_rng(EVAL_SEED)
+    obs = Observer.for_config(cfg)
     reached, total = 0, 0
+    turned, flown = 0.0, 0
     for w in worlds:
-        start, heading, goal = sample_tasks(w.world, per_world, distance, distance, rng)
+        world, sim, sensor = w.world, w.sim, w.sensor
+        if w.occluded:
+            anchors = ANCHOR_SPACING * np.stack([np.arange(per_world), np.zeros(per_world),
+                                                 np.zeros(per_world)], axis=1)
+            start, heading, goal, cells = sample_occluded(anchors, rng)
+            world = occluded_world(cells)
+            sim = Simulator(world, train_robot(cfg))
+            sensor = Sensor(world, cfg.network.sensor_width, cfg.sensor_pixel,
+                            rule=cfg.sensor_rule)
+        else:
+            start, heading, goal = sample_tasks(w.world, per_world, distance, distance, rng)
         state = RobotState.create(start, heading)
         done = np.zeros(per_world, dtype=bool)
+        e1 = None
         for _ in range(cfg.max_steps):
-            img = w.sensor.images(state.positions, state.orientations)
-            g = goal_vector(state.positions, state.orientations, goal, reach)
-            w.sim.step(state, agent.act(img, g), rng)
+            e1, e2 = obs.frames(state.positions, state.orientations, goal, e1)
+            img = obs.images(world, sensor, state.positions, state.orientations, e1, e2)
+            g = obs.goal_inputs(state.positions, state.orientations, e1, e2, goal)
+            before = state.orientations.copy()
+            obs.step(sim, state, agent.act(img, g), e1, e2, rng)
+            cos = np.clip((before * state.orientations).sum(axis=1), -1.0, 1.0)
+            turned += float(np.arccos(cos)[~done].sum())
+            flown += int((~done).sum())
             done |= np.linalg.norm(state.positions - goal, axis=1) <= cfg.success_radius
             if done.all():
                 break
         reached += int(done.sum())
         total += per_world
-    return reached / total
+    return {"success": reached / total, "turn_per_step": turned / max(flown, 1)}
+
+
+def turn_at_zero(agent: Agent, cfg: TrainConfig, reach: float) -> float:
+    """|w| of the deterministic actor with an empty image and the goal 12 a dead ahead, p
+    horizontal: greedy's is 0. In the goal-aligned frame, where e1 always points at the goal,
+    a w1 bias here overshoots every step and makes the heading weave however small the slope
+    at zero is."""
+    w = cfg.network.sensor_width
+    img = np.zeros((1, w, w, w), dtype=np.uint8)
+    goal = np.array([[min(12.0, reach) / reach, 0.0, 0.0, 1.0, 0.0, 0.0]], dtype=np.float32)
+    return float(np.linalg.norm(agent.act(img, goal)[0]))
+
+
+def slope_at_zero(agent: Agent, cfg: TrainConfig, reach: float,
+                  angle: float = SLOPE_ANGLE) -> float:
+    """dw1/dθ of the deterministic actor at θ = 0, per rad: empty image, the goal 12 a away
+    at ±``angle`` off p toward ±e1, p horizontal. Greedy's deadbeat slope is 1 / (w*_max Δt)
+    = 0.5; a slope above 1 makes the heading overshoot and weave (issue 11)."""
+    w = cfg.network.sensor_width
+    img = np.zeros((2, w, w, w), dtype=np.uint8)
+    r = min(12.0, reach) / reach
+    goals = np.array([[r * np.cos(a), r * np.sin(a), 0.0, 1.0, 0.0, 0.0]
+                      for a in (angle, -angle)], dtype=np.float32)
+    w1 = agent.act(img, goals)[:, 0]
+    return float((w1[0] - w1[1]) / (2 * angle))
 
 
 def _mean(values: list[float], skip_nan: bool = False) -> float:
@@ -108,10 +158,12 @@ class TrainingLog:
         self.metrics.append(metrics)
 
     def row(self, updates: int, rollout: Rollout, wall_seconds: float, rate: float,
-            eval_success: float = math.nan) -> dict[str, float]:
+            eval_success: float = math.nan, eval_turn: float = math.nan,
+            slope: float = math.nan, turn_zero: float = math.nan) -> dict[str, float]:
         """Append a row summarising the updates since the previous one, and return it.
 
-        ``rate`` is the interval's updates per second.
+        ``rate`` is the interval's updates per second; ``eval_turn`` the evaluation's turn
+        per step (rad) and ``slope`` the actor's slope at zero (per rad).
         """
         recent = rollout.recent[-SUCCESS_WINDOW:]
         steps = [n for s, n in recent if s]
@@ -129,6 +181,9 @@ class TrainingLog:
             "q_mean": _mean([x["q_mean"] for x in m]),
             "updates_per_second": round(rate, 2),
             "eval_success": eval_success,
+            "eval_turn_per_step": eval_turn,
+            "slope_at_zero": slope,
+            "turn_at_zero": turn_zero,
         }
         self.path.parent.mkdir(parents=True, exist_ok=True)
         new = not self.path.exists()

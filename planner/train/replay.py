@@ -15,11 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
+from planner.sim.framed_sensor import framed_goal_vector
 from planner.sim.sensor import goal_vector
+from planner.train.observe import rebuild_frame
 
 _FIELDS = (
     "img0", "img1", "pos0", "ori0", "pos1", "ori1", "action", "goal", "step", "length", "serial",
 )
+#: Fields written since the goal-aligned frame and the collision cost; a memory saved before
+#: them reads back with e1 = 0 (unused in the authors' frame) and no collisions.
+_OPTIONAL_FIELDS = ("e10", "e11", "hits")
 
 
 @dataclass
@@ -34,6 +39,10 @@ class Batch:
     done: np.ndarray
     img1: np.ndarray
     goal1: np.ndarray
+    frame0: tuple[np.ndarray, np.ndarray] | None = None
+    """(e1, e2) of s, each (B, 3), when the memory keeps frames (goal-aligned frame)."""
+    frame1: tuple[np.ndarray, np.ndarray] | None = None
+    """(e1, e2) of s'."""
 
 
 class HindsightReplay:
@@ -49,14 +58,22 @@ class HindsightReplay:
         Sensor reach used to build goal inputs, a.
     success_radius : float
         Reward radius, a.
+    frame : {'authors', 'goal-aligned'}
+        The frame of the stored images. In the goal-aligned frame the frame vector e1 of
+        each image is stored, and goal inputs for any (relabelled) goal are built in it.
+    collision_cost : float
+        Subtracted from the reward of a transition with at least one collision.
     """
 
-    def __init__(self, capacity: int, sensor_width: int, reach: float, success_radius: float):
+    def __init__(self, capacity: int, sensor_width: int, reach: float, success_radius: float,
+                 frame: str = "authors", collision_cost: float = 0.0):
         self.capacity = int(capacity)
         self.width = int(sensor_width)
         self.voxels = self.width**3
         self.reach = float(reach)
         self.radius = float(success_radius)
+        self.frame = frame
+        self.collision_cost = float(collision_cost)
         packed = (self.voxels + 7) // 8
         c = self.capacity
         self.img0 = np.zeros((c, packed), np.uint8)
@@ -70,13 +87,19 @@ class HindsightReplay:
         self.step = np.zeros(c, np.int32)
         self.length = np.zeros(c, np.int32)
         self.serial = np.full(c, -1, np.int64)  # insertion number; -1 = empty
+        self.e10 = np.zeros((c, 3), np.float32)
+        self.e11 = np.zeros((c, 3), np.float32)
+        self.hits = np.zeros(c, np.int32)
         self.inserted = 0
 
     def __len__(self) -> int:
         return min(self.inserted, self.capacity)
 
-    def add_episode(self, img0, pos0, ori0, action, img1, pos1, ori1, goal) -> None:
-        """Store one finished episode of T transitions (arrays with leading axis T)."""
+    def add_episode(self, img0, pos0, ori0, action, img1, pos1, ori1, goal,
+                    e10=None, e11=None, hits=None) -> None:
+        """Store one finished episode of T transitions (arrays with leading axis T);
+        ``e10``/``e11`` are the frames' e1 at s and s' (goal-aligned frame), ``hits`` the
+        collisions of each step."""
         t = len(action)
         if t == 0:
             return
@@ -92,6 +115,9 @@ class HindsightReplay:
         self.step[idx] = np.arange(t)
         self.length[idx] = t
         self.serial[idx] = self.inserted + np.arange(t)
+        self.e10[idx] = 0.0 if e10 is None else e10
+        self.e11[idx] = 0.0 if e11 is None else e11
+        self.hits[idx] = 0 if hits is None else hits
         self.inserted += t
 
     def _unpack(self, packed: np.ndarray) -> np.ndarray:
@@ -124,17 +150,44 @@ class HindsightReplay:
             goal[np.nonzero(relabel)[0][valid]] = new[valid]
         dist = np.linalg.norm(self.pos1[idx] - goal, axis=1)
         reward = (dist <= self.radius).astype(np.float32)
+        done = reward.copy()  # reaching the goal ends the episode
+        if self.collision_cost:
+            reward = reward - np.float32(self.collision_cost) * (self.hits[idx] > 0)
+        if self.frame == "goal-aligned":
+            return self._sample_framed(idx, goal, reward, done, rng, mirror)
         batch = Batch(
             img0=self._unpack(self.img0[idx]),
             goal0=goal_vector(self.pos0[idx], self.ori0[idx], goal, self.reach),
             action=self.action[idx].copy(),
             reward=reward,
-            done=reward.copy(),  # reaching the goal ends the episode
+            done=done,
             img1=self._unpack(self.img1[idx]),
             goal1=goal_vector(self.pos1[idx], self.ori1[idx], goal, self.reach),
         )
         if mirror:
             mirror_batch(batch, self.ori0[idx], self.ori1[idx], rng)
+        return batch
+
+    def _sample_framed(self, idx, goal, reward, done, rng, mirror) -> Batch:
+        """A batch in the stored frames: each image's own e1, so a relabelled goal reads as
+        it would have from where the image was taken (with an e2 part, in general)."""
+        p0 = self.ori0[idx].astype(np.float64)
+        p1 = self.ori1[idx].astype(np.float64)
+        f0 = rebuild_frame(p0, self.e10[idx])
+        f1 = rebuild_frame(p1, self.e11[idx])
+        batch = Batch(
+            img0=self._unpack(self.img0[idx]),
+            goal0=framed_goal_vector(self.pos0[idx], p0, *f0, goal, self.reach),
+            action=self.action[idx].copy(),
+            reward=reward,
+            done=done,
+            img1=self._unpack(self.img1[idx]),
+            goal1=framed_goal_vector(self.pos1[idx], p1, *f1, goal, self.reach),
+            frame0=f0,
+            frame1=f1,
+        )
+        if mirror:
+            mirror_framed(batch, rng)
         return batch
 
     # --- persistence ----------------------------------------------------------------------------
@@ -152,7 +205,7 @@ class HindsightReplay:
                     capacity=np.int64(self.capacity),
                     width=np.int64(self.width),
                     **{k: getattr(self, k)[:n] if self.inserted <= self.capacity else getattr(self, k)
-                       for k in _FIELDS},
+                       for k in _FIELDS + _OPTIONAL_FIELDS},
                 )
 
     def load(self, path: Path) -> None:
@@ -165,6 +218,8 @@ class HindsightReplay:
             n = len(self)
             for k in _FIELDS:
                 getattr(self, k)[:n] = data[k][:n]
+            for k in _OPTIONAL_FIELDS:
+                getattr(self, k)[:n] = data[k][:n] if k in data.files else 0
 
 
 def mirror_batch(batch: Batch, ori0: np.ndarray, ori1: np.ndarray,
@@ -202,3 +257,47 @@ def mirror_batch(batch: Batch, ori0: np.ndarray, ori1: np.ndarray,
             g[flat, 2] *= -1
             g[flat, 5] *= -1
         batch.action[flat, 1] *= -1
+
+
+def mirror_framed(batch: Batch, rng: np.random.Generator) -> None:
+    """The reflections of :func:`mirror_batch` for images in a stored frame (goal-aligned).
+
+    Each with probability 1/2:
+
+    - through the plane of p and e2 at s (normal n = e1): the reflected robot's frame is
+      (p, e1, e2) at s and (Rp', −Re1', Re2') at s' (right-handed: Rp' × −Re1' = Re2'), so
+      image axis 1, the goal's e1 entry and w1 change sign and p' is reflected — the
+      authors' "side" mirror. The reflected goal lies on the −e1 side, which the frame never
+      produces; it teaches the critic that Q is even in w1 where the scene is, so the actor
+      learns no constant w1 bias (a bias in this frame always turns toward the goal, and
+      overshoots: the weave);
+    - through the horizontal plane (z → −z): frames (Rp, Re1, −Re2) at both states, so image
+      axis 2, the goal's e2 entry, w2 and p_z change sign.
+    """
+    n = len(batch.action)
+    side = rng.random(n) < 0.5
+    if side.any():
+        normal = batch.frame0[0][side].copy()
+        batch.img0[side] = batch.img0[side][:, :, ::-1, :]
+        batch.img1[side] = batch.img1[side][:, :, ::-1, :]
+        batch.goal0[side, 1] *= -1
+        batch.goal1[side, 1] *= -1
+        q = batch.goal1[side, 3:].astype(np.float64)
+        batch.goal1[side, 3:] = q - 2 * (q * normal).sum(axis=1, keepdims=True) * normal
+        batch.action[side, 0] *= -1
+        e1, e2 = batch.frame1
+        for v, sign in ((e1, -1.0), (e2, 1.0)):
+            q = v[side]
+            v[side] = sign * (q - 2 * (q * normal).sum(axis=1, keepdims=True) * normal)
+    flat = rng.random(n) < 0.5
+    if flat.any():
+        batch.img0[flat] = batch.img0[flat][:, :, :, ::-1]
+        batch.img1[flat] = batch.img1[flat][:, :, :, ::-1]
+        for g in (batch.goal0, batch.goal1):
+            g[flat, 2] *= -1
+            g[flat, 5] *= -1
+        batch.action[flat, 1] *= -1
+        for frame in (batch.frame0, batch.frame1):
+            for v, sign in ((frame[0], 1.0), (frame[1], -1.0)):
+                v[flat, 2] *= -1
+                v[flat] *= sign

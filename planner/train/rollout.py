@@ -24,10 +24,12 @@ import numpy as np
 from planner.config import RbcSpec, RobotSpec, VesselSpec, load_scene
 from planner.geometry.world import World
 from planner.sim.dynamics import RobotState, Simulator
-from planner.sim.sensor import Sensor, goal_vector
+from planner.sim.sensor import Sensor
 from planner.train.config import TrainConfig, curriculum_distance
+from planner.train.observe import Observer
 from planner.train.replay import HindsightReplay
-from planner.train.tasks import OrnsteinUhlenbeck, sample_tasks
+from planner.train.tasks import (ANCHOR_SPACING, OrnsteinUhlenbeck, occluded_world,
+                                 sample_occluded, sample_tasks)
 
 #: The robot the policy is trained for (docs/method.md §1 defaults): v* = 100 a/τ,
 #: w*_max = 100 rad/τ.
@@ -61,6 +63,24 @@ class TrainingWorld:
     """Episodes begun in this world."""
     generation: int = 0
     """How many times its cells were placed afresh."""
+    occluded: bool = False
+    """An ``occluded`` world: free space, one listed cell per robot hiding its goal."""
+    cells: list | None = None
+    """The occluded world's cells (CellSpec), one per slot, in slot order."""
+
+    def anchors(self, slots: np.ndarray) -> np.ndarray:
+        """Where the robots ``slots`` of an occluded world start, shape (n, 3), a."""
+        where = np.searchsorted(self.slots, slots)
+        return np.stack([ANCHOR_SPACING * where, 0.0 * where, 0.0 * where], axis=1)
+
+    def place_occluders(self, slots: np.ndarray, cells: list, cfg: TrainConfig) -> None:
+        """Replace the cells of the robots ``slots`` (occluded world) and rebuild it."""
+        for s, cell in zip(np.searchsorted(self.slots, slots), cells):
+            self.cells[s] = cell
+        self.world = occluded_world(self.cells)
+        self.sim = Simulator(self.world, train_robot(cfg))
+        self.sensor = Sensor(self.world, cfg.network.sensor_width, cfg.sensor_pixel,
+                             rule=cfg.sensor_rule)
 
     def regenerate(self, generation: int, cfg: TrainConfig) -> None:
         """Place the cells of generation ``generation`` (seed rbc.seed + 7919 · generation)."""
@@ -75,13 +95,20 @@ def make_world(vessel: VesselSpec, rbc: RbcSpec, cfg: TrainConfig
     """A world with its cells placed, the training robot's simulator and the sensor."""
     world = World.from_specs(vessel, rbc)
     return (world, Simulator(world, train_robot(cfg)),
-            Sensor(world, cfg.network.sensor_width, cfg.sensor_pixel))
+            Sensor(world, cfg.network.sensor_width, cfg.sensor_pixel, rule=cfg.sensor_rule))
 
 
 def build_worlds(cfg: TrainConfig) -> list[TrainingWorld]:
     """The config's environments (scene files or ``free``), robots dealt round-robin."""
     worlds = []
     for i, name in enumerate(cfg.environments):
+        slots = np.arange(i, cfg.n_robots, len(cfg.environments))
+        if name == "occluded":
+            vessel = VesselSpec("free")
+            world, sim, sensor = make_world(vessel, RbcSpec(), cfg)
+            worlds.append(TrainingWorld(name, vessel, RbcSpec(), world, sim, sensor, slots,
+                                        occluded=True, cells=[None] * len(slots)))
+            continue
         if name == "free":
             vessel, rbc = VesselSpec("free"), RbcSpec()
         else:
@@ -91,13 +118,13 @@ def build_worlds(cfg: TrainConfig) -> list[TrainingWorld]:
             scene = load_scene(path)
             vessel, rbc = scene.vessel, scene.rbc
         world, sim, sensor = make_world(vessel, rbc, cfg)
-        slots = np.arange(i, cfg.n_robots, len(cfg.environments))
         worlds.append(TrainingWorld(name, vessel, rbc, world, sim, sensor, slots))
     return worlds
 
 
 def _empty_episode() -> dict[str, list]:
-    return {k: [] for k in ("img0", "pos0", "ori0", "action", "img1", "pos1", "ori1")}
+    return {k: [] for k in ("img0", "pos0", "ori0", "action", "img1", "pos1", "ori1",
+                            "e10", "e11", "hits")}
 
 
 class Rollout:
@@ -130,6 +157,7 @@ class Rollout:
         self.replay = replay
         self.task_rng, self.noise_rng, self.sim_rng = task_rng, noise_rng, sim_rng
         self.reach = 0.5 * cfg.network.sensor_width * cfg.sensor_pixel
+        self.observer = Observer.for_config(cfg)
         self.episodes = 0
         self.env_steps = 0
         self.recent: list[tuple[bool, int]] = []
@@ -140,6 +168,10 @@ class Rollout:
         self.ou = OrnsteinUhlenbeck(n, 2, cfg.ou_mean, cfg.ou_sigma, cfg.ou_theta)
         self.buffers: list[dict[str, list]] = [_empty_episode() for _ in range(n)]
         self.images = np.zeros((n,) + (cfg.network.sensor_width,) * 3, dtype=np.uint8)
+        # Each robot's frame vectors for its current image (the goal-aligned frame carries
+        # e1 from step to step; zero rows: a fresh task, no previous e1).
+        self.e1 = np.zeros((n, 3))
+        self.e2 = np.zeros((n, 3))
         # Robots get their first tasks when stepping starts, so that a freshly loaded
         # checkpoint is exactly the saved state (in-flight episodes are not saved).
         self._started = False
@@ -159,16 +191,23 @@ class Rollout:
             slots = w.slots  # a new world: every robot in it starts afresh
             for s in slots:
                 self.buffers[s] = _empty_episode()
-        distance = curriculum_distance(cfg, self.episodes)
-        start, heading, goal = sample_tasks(
-            w.world, len(slots), distance, cfg.min_distance, self.task_rng
-        )
+        if w.occluded:
+            start, heading, goal, cells = sample_occluded(w.anchors(slots), self.task_rng)
+            w.place_occluders(slots, cells, cfg)
+        else:
+            distance = curriculum_distance(cfg, self.episodes)
+            start, heading, goal = sample_tasks(
+                w.world, len(slots), distance, cfg.min_distance, self.task_rng
+            )
         self.state.positions[slots] = start
         self.state.orientations[slots] = heading
         self.goals[slots] = goal
         self.steps[slots] = 0
         self.ou.reset(slots)
-        self.images[slots] = w.sensor.images(start, heading)
+        obs = self.observer
+        e1, e2 = obs.frames(start, heading, goal, None)
+        self.e1[slots], self.e2[slots] = e1, e2
+        self.images[slots] = obs.images(w.world, w.sensor, start, heading, e1, e2)
         self.episodes += len(slots)
         w.episodes += len(slots)
 
@@ -188,23 +227,30 @@ class Rollout:
             for w in self.worlds:
                 self.reset(w, w.slots)
             self._started = True
+        obs = self.observer
         pos0 = self.state.positions.copy()
         ori0 = self.state.orientations.copy()
         img0 = self.images.copy()
-        goal_in = goal_vector(pos0, ori0, self.goals, self.reach)
+        e10, e20 = self.e1.copy(), self.e2.copy()
+        goal_in = obs.goal_inputs(pos0, ori0, e10, e20, self.goals)
         action = np.clip(act(img0, goal_in) + self.ou.sample(self.noise_rng), -1, 1)
         if cfg.random_action_prob:
             explore = self.noise_rng.random(cfg.n_robots) < cfg.random_action_prob
             action[explore] = self.noise_rng.uniform(-1, 1, (int(explore.sum()), 2))
+        hits = np.zeros(cfg.n_robots, dtype=np.int64)
         for w in self.worlds:
+            s = w.slots
             sub = RobotState(
-                self.state.positions[w.slots], self.state.orientations[w.slots],
-                np.zeros(len(w.slots), dtype=np.int64),
+                self.state.positions[s], self.state.orientations[s],
+                np.zeros(len(s), dtype=np.int64),
             )
-            w.sim.step(sub, action[w.slots], self.sim_rng)
-            self.state.positions[w.slots] = sub.positions
-            self.state.orientations[w.slots] = sub.orientations
-            self.images[w.slots] = w.sensor.images(sub.positions, sub.orientations)
+            hits[s] = obs.step(w.sim, sub, action[s], e10[s], e20[s], self.sim_rng)
+            self.state.positions[s] = sub.positions
+            self.state.orientations[s] = sub.orientations
+            e1, e2 = obs.frames(sub.positions, sub.orientations, self.goals[s], e10[s])
+            self.e1[s], self.e2[s] = e1, e2
+            self.images[s] = obs.images(w.world, w.sensor, sub.positions, sub.orientations,
+                                        e1, e2)
         self.steps += 1
         self.env_steps += 1
         for i in range(cfg.n_robots):
@@ -213,6 +259,7 @@ class Rollout:
             b["action"].append(action[i]); b["img1"].append(self.images[i].copy())
             b["pos1"].append(self.state.positions[i].copy())
             b["ori1"].append(self.state.orientations[i].copy())
+            b["e10"].append(e10[i]); b["e11"].append(self.e1[i].copy()); b["hits"].append(hits[i])
         dist = np.linalg.norm(self.state.positions - self.goals, axis=1)
         success = dist <= cfg.success_radius
         ended = success | (self.steps >= cfg.max_steps)
@@ -224,6 +271,7 @@ class Rollout:
                     np.stack(b["img0"]), np.stack(b["pos0"]), np.stack(b["ori0"]),
                     np.stack(b["action"]), np.stack(b["img1"]), np.stack(b["pos1"]),
                     np.stack(b["ori1"]), self.goals[i],
+                    e10=np.stack(b["e10"]), e11=np.stack(b["e11"]), hits=np.array(b["hits"]),
                 )
                 self.recent.append((bool(success[i]), int(self.steps[i])))
                 self.buffers[i] = _empty_episode()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from planner.config import CellSpec, RbcSpec, VesselSpec
 from planner.geometry.placement import random_unit_vectors
 from planner.geometry.world import World
 
@@ -64,3 +65,84 @@ class OrnsteinUhlenbeck:
             self.state.shape
         )
         return self.state.copy()
+
+
+# --- goals hidden behind a cell (the "occluded" training world) ----------------------------------
+
+#: Start–goal distance of an occluded task, a (uniform).
+OCCLUDED_DISTANCE = (12.0, 30.0)
+#: Scale of the occluding cell (8 s a across), uniform.
+OCCLUDER_SCALE = (1.5, 2.0)
+#: Where the cell's centre sits on the start–goal segment, as a fraction of it, uniform.
+OCCLUDER_FRACTION = (0.35, 0.65)
+#: Largest tilt of the cell's axis away from the start–goal line, rad (≈ 25°: roughly face-on).
+OCCLUDER_TILT = 0.45
+#: Robot j of an occluded world flies around (j · spacing, 0, 0): far enough that no robot
+#: meets another's cell in a 100-step episode (at most 200 a of travel).
+ANCHOR_SPACING = 1000.0
+
+
+def tilted(axis: np.ndarray, max_angle: float, rng: np.random.Generator) -> np.ndarray:
+    """Unit vectors (n, 3) within ``max_angle`` (rad) of the unit ``axis`` rows, uniform in
+    the tilt's direction and in its angle."""
+    n = len(axis)
+    side = random_unit_vectors(rng, n)
+    side -= (side * axis).sum(axis=1, keepdims=True) * axis
+    side /= np.maximum(np.linalg.norm(side, axis=1, keepdims=True), 1e-12)
+    angle = rng.uniform(0.0, max_angle, n)[:, None]
+    return np.cos(angle) * axis + np.sin(angle) * side
+
+
+def sample_occluded(anchors: np.ndarray, rng: np.random.Generator, tries: int = 50):
+    """Occluded tasks in free space: the goal hidden behind one cell on the straight line.
+
+    For each anchor: the start at the anchor, a random heading, the goal at a distance
+    uniform in :data:`OCCLUDED_DISTANCE` in a random direction u, and a cell of scale
+    uniform in :data:`OCCLUDER_SCALE` centred on the segment (fraction uniform in
+    :data:`OCCLUDER_FRACTION`), its axis within :data:`OCCLUDER_TILT` of u (face-on to the
+    robot). A draw whose start or goal is not a feasible centre is drawn again.
+
+    Parameters
+    ----------
+    anchors : ndarray, shape (n, 3)
+        Each task's start, a.
+    rng : Generator
+
+    Returns
+    -------
+    starts, headings, goals : ndarray, shape (n, 3)
+    cells : list of CellSpec, length n
+    """
+    n = len(anchors)
+    starts = np.asarray(anchors, dtype=np.float64).reshape(n, 3).copy()
+    goals = np.empty((n, 3))
+    centres = np.empty((n, 3))
+    axes = np.empty((n, 3))
+    scales = np.empty(n)
+    todo = np.arange(n)
+    for _ in range(tries):
+        k = len(todo)
+        u = random_unit_vectors(rng, k)
+        dist = rng.uniform(*OCCLUDED_DISTANCE, k)
+        goals[todo] = starts[todo] + dist[:, None] * u
+        centres[todo] = starts[todo] + (rng.uniform(*OCCLUDER_FRACTION, k) * dist)[:, None] * u
+        axes[todo] = tilted(u, OCCLUDER_TILT, rng)
+        scales[todo] = rng.uniform(*OCCLUDER_SCALE, k)
+        ok = np.empty(k, dtype=bool)
+        for m, i in enumerate(todo):  # one cell at a time: tasks are far apart anyway
+            cell = CellSpec(tuple(centres[i]), tuple(axes[i]), float(scales[i]))
+            world = World.from_specs(VesselSpec("free"), RbcSpec(cells=(cell,)))
+            ok[m] = bool(world.feasible(np.stack([starts[i], goals[i]])).all())
+        todo = todo[~ok]
+        if not len(todo):
+            break
+    if len(todo):
+        raise RuntimeError("could not draw occluded tasks with feasible ends")
+    cells = [CellSpec(tuple(map(float, centres[i])), tuple(map(float, axes[i])),
+                      float(scales[i])) for i in range(n)]
+    return starts, random_unit_vectors(rng, n), goals, cells
+
+
+def occluded_world(cells) -> World:
+    """Free space with the listed cells (CellSpec), as the occluded training world."""
+    return World.from_specs(VesselSpec("free"), RbcSpec(cells=tuple(cells)))

@@ -79,11 +79,15 @@ def ddpg_update(agent: Agent, batch: Batch, cfg: TrainConfig) -> dict[str, float
     q = agent.critic.head(features, goal0, action)
     critic_loss = F.mse_loss(q, y)
     agent.critic_updates += 1
-    update_actor = agent.critic_updates % cfg.policy_delay == 0
+    update_actor = (agent.critic_updates % cfg.policy_delay == 0
+                    and agent.critic_updates > cfg.actor_warmup)
 
     # 3. actor loss, against the critic before its step
     if update_actor:
         actor_loss = policy_loss(agent, img0, goal0, features.detach(), cfg)
+        if cfg.caps_temporal and batch.frame0 is not None:
+            actor_loss = actor_loss + cfg.caps_temporal * caps_temporal(
+                agent, batch, img0, goal0, img1, goal1)
 
     # 4. gradient steps (both gradients first: the actor's runs through the critic's head)
     agent.critic_opt.zero_grad(set_to_none=True)
@@ -130,10 +134,13 @@ def target_action(agent: Agent, img1: torch.Tensor, goal1: torch.Tensor,
 
 def td_target(agent: Agent, img1: torch.Tensor, goal1: torch.Tensor, reward: torch.Tensor,
               done: torch.Tensor, cfg: TrainConfig) -> torch.Tensor:
-    """y = clip(r + γ (1 - done) Q'(s', a'), 0, 1), shape (B,), without gradients."""
+    """y = clip(r + γ (1 - done) Q'(s', a'), Q_min, 1), shape (B,), without gradients.
+
+    Q_min = 0 with 0/1 rewards; with a collision cost c, −c / (1 − γ)."""
+    low = -cfg.collision_cost / (1.0 - cfg.gamma) if cfg.collision_cost else 0.0
     with torch.inference_mode():
         q_next = agent.critic_target(img1, goal1, target_action(agent, img1, goal1, cfg))
-        y = (reward + cfg.gamma * (1.0 - done) * q_next).clamp_(0.0, 1.0)
+        y = (reward + cfg.gamma * (1.0 - done) * q_next).clamp_(low, 1.0)
     return y.clone()  # an ordinary tensor again, usable in the autograd graph
 
 
@@ -145,13 +152,29 @@ def policy_loss(agent: Agent, img0: torch.Tensor, goal0: torch.Tensor,
     reaches only the actor's parameters.
     """
     pre = agent.actor.preactivation(agent.actor.trunk(img0), goal0)
-    pi = torch.tanh(pre)
+    pi = agent.actor.finish(pre, goal0)  # tanh(pre), or greedy + ρ tanh(pre) (residual)
     loss = -agent.critic.head(critic_features, goal0, pi).mean()
     if cfg.action_l2:
         loss = loss + cfg.action_l2 * pi.square().mean()
     if cfg.preactivation_l2:
         loss = loss + cfg.preactivation_l2 * pre.square().mean()
     return loss
+
+
+def caps_temporal(agent: Agent, batch: Batch, img0: torch.Tensor, goal0: torch.Tensor,
+                  img1: torch.Tensor, goal1: torch.Tensor) -> torch.Tensor:
+    """CAPS's temporal term (Mysore et al. 2021) on world-frame turn vectors:
+    ``mean |t(s') − t(s)|²``, t = w1 e1 + w2 e2 with each state's own frame, so a frame that
+    rolls between s and s' is not mistaken for a change of steering. Goal-aligned frames only
+    (the batch carries them)."""
+    def turn(img, goal, frame):
+        e1, e2 = (agent.tensor(v) for v in frame)
+        a = agent.actor(img, goal)
+        return a[:, :1] * e1 + a[:, 1:] * e2
+
+    t0 = turn(img0, goal0, batch.frame0)
+    t1 = turn(img1, goal1, batch.frame1)
+    return (t1 - t0).square().sum(dim=1).mean()
 
 
 @torch.no_grad()
