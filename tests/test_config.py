@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import yaml
 
@@ -50,7 +51,8 @@ def test_default_endpoints_follow_the_vessel():
 
 
 def test_kinds_are_one_enumeration():
-    assert VESSEL_KINDS == ("free", "straight", "curved") == tuple(VESSEL_KEYS)
+    assert VESSEL_KINDS == ("free", "straight", "curved", "network", "tree", "mesh") \
+        == tuple(VESSEL_KEYS)
     assert FLOW_KINDS == ("none", "uniform", "poiseuille")
     assert str(VesselKind.CURVED) == f"{VesselKind.CURVED}" == "curved" == VesselKind.CURVED
     assert f"{FlowKind.UNIFORM}" == "uniform"
@@ -130,3 +132,138 @@ def test_file_level_errors(tmp_path, text, words):
 def test_missing_file(tmp_path):
     with pytest.raises(SceneError, match="no such scene file"):
         load_scene(tmp_path / "nope.yaml")
+
+
+# --- network, tree and mesh vessels -----------------------------------------------------------
+
+NET = {"kind": "network",
+       "nodes": [[0, 0, 0, 20], [0, 0, 150, 20], [40, 0, 280, 16], [-40, 0, 280, 16]],
+       "edges": [[0, 1], [1, 2, 16, 16], [1, 3, 16, 16]]}
+
+
+def _net(**changes):
+    return {"vessel": {**NET, **changes}}
+
+
+def test_network_and_tree_round_trip(tmp_path):
+    for data in (_net(), {"vessel": {"kind": "tree", "generations": 4, "angle": 28.5,
+                                     "seed": 3}, "flow": {"kind": "poiseuille", "max_speed": 9}}):
+        s = parse_scene(data)
+        assert parse_scene(s.as_yaml()) == s
+        path = tmp_path / "again.yaml"
+        path.write_text(yaml.safe_dump(s.as_yaml()))
+        assert load_scene(path) == s
+    text = yaml.safe_dump(parse_scene(_net()).as_yaml())
+    assert "- 1\n    - 2\n    - 16.0" in text  # indices stay whole numbers
+
+
+def test_network_keys_and_defaults():
+    s = parse_scene(_net())
+    assert s.vessel.edges == ((0, 1), (1, 2, 16.0, 16.0), (1, 3, 16.0, 16.0))
+    assert s.start == (0.0, 0.0, 1.000000001)
+    along = np.array([40.0, 0, 130]) / math.hypot(40, 130)
+    assert np.allclose(s.target, np.array([40, 0, 280]) - (1 + 1e-9) * along, atol=1e-12)
+    tree = parse_scene({"vessel": {"kind": "tree"}}).vessel
+    assert (tree.generations, tree.root_radius, tree.root_length, tree.length_ratio,
+            tree.angle, tree.seed) == (3, 25.0, 150.0, 0.8, 35.0, 0)
+    assert VESSEL_KEYS["network"] == ("nodes", "edges")
+    assert VESSEL_KEYS["mesh"] == ("file", "scale")
+
+
+BAD_NETWORKS = [
+    (_net(edges=[[0, 1], [1, 7]]), "vessel.edges[1]", "node 7 does not exist"),
+    (_net(edges=[[0, 1], [1, 1]]), "vessel.edges[1]", "zero-length"),
+    (_net(nodes=[[0, 0, 0, 20], [0, 0, 0, 20], [4, 0, 9, 5], [-4, 0, 9, 5]]), "vessel.edges[0]",
+     "same place"),
+    (_net(nodes=[[0, 0, 0, 20], [0, 0, 150, -2], [40, 0, 280, 16], [-40, 0, 280, 16]]),
+     "vessel.nodes[1]", "radius must be > 0"),
+    (_net(edges=[[0, 1], [1, 2, 16, 0], [1, 3]]), "vessel.edges[1]", "radii must be > 0"),
+    (_net(edges=[[0, 1], [1, 2, 16, 0.5], [1, 3]]), "vessel.edges[1]", "clearance"),
+    (_net(edges=[[0, 1], [2, 3]]), "vessel.edges", "disconnected"),
+    (_net(edges=[[0, 1], [1, 2], [2, 0], [1, 3], [3, 2]]), "vessel.edges",
+     "at least two open ends"),
+    (_net(edges=[[0, 1], [1, 2], [2, 1], [1, 3]]), "vessel.edges[2]", "repeats"),
+    (_net(nodes=[[0, 0, 0, 20], [0, 0, 10, 2], [40, 0, 280, 16], [-40, 0, 280, 16]]),
+     "vessel.edges[0]", "one end sphere would contain the other"),
+    (_net(nodes=[[0, 0, 0, 2], [0, 0, 1.5, 2], [40, 0, 280, 16], [-40, 0, 280, 16]],
+          edges=[[0, 1], [1, 2, 2, 2], [1, 3, 2, 2]]), "vessel.edges[0]", "only 1.5 a long"),
+    (_net(nodes=[[0, 0, 0]]), "vessel.nodes", "at least two"),
+    (_net(nodes=[[0, 0, 0, 20], [0, 0, 150], [40, 0, 280, 16], [-40, 0, 280, 16]]),
+     "vessel.nodes[1]", "[x, y, z, radius]"),
+    (_net(nodes=[[0, 0, 0, 20], [0, "a", 150, 20], [40, 0, 280, 16], [-40, 0, 280, 16]]),
+     "vessel.nodes[1]", "number"),
+    (_net(nodes=[[0, 0, 0, 20], [0, True, 150, 20], [40, 0, 280, 16], [-40, 0, 280, 16]]),
+     "vessel.nodes[1]", "number"),
+    (_net(nodes=[[0, 0, 0, 20], [0, 1e300, 150, 20], [40, 0, 280, 16], [-40, 0, 280, 16]]),
+     "vessel.nodes[1]", "within"),
+    (_net(edges=[[0, 1.5]]), "vessel.edges[0]", "whole number"),
+    (_net(edges=[[0, 1, 3]]), "vessel.edges[0]", "[i, j, r_i, r_j]"),
+    (_net(edges=[]), "vessel.edges", "expected a list"),
+    (_net(edges="0-1"), "vessel.edges", "expected a list"),
+    ({"vessel": {"kind": "network", "nodes": NET["nodes"]}}, "vessel.edges", "needs edges"),
+    ({"vessel": {"kind": "network", "edges": NET["edges"]}}, "vessel.nodes", "needs nodes"),
+    (_net(radius=5), "vessel.radius", "not a key of a network vessel"),
+    ({"vessel": {"kind": "tree", "nodes": NET["nodes"]}}, "vessel.nodes", "not a key"),
+    ({"vessel": {"kind": "tree", "generations": 11}}, "vessel.generations", "0..10"),
+    ({"vessel": {"kind": "tree", "generations": -1}}, "vessel.generations", "0..10"),
+    ({"vessel": {"kind": "tree", "generations": 2.5}}, "vessel.generations", "whole number"),
+    ({"vessel": {"kind": "tree", "root_radius": 0}}, "vessel.root_radius", "> 0"),
+    ({"vessel": {"kind": "tree", "root_radius": 1.8}}, "vessel.root_radius", "leaves' radius"),
+    ({"vessel": {"kind": "tree", "root_length": 2}}, "vessel.root_length", "exceed"),
+    ({"vessel": {"kind": "tree", "length_ratio": 0}}, "vessel.length_ratio", "(0, 2]"),
+    ({"vessel": {"kind": "tree", "length_ratio": 0.1}}, "vessel.length_ratio",
+     "junction sphere"),
+    ({"vessel": {"kind": "tree", "angle": 90}}, "vessel.angle", "between 0 and 90"),
+    ({"vessel": {"kind": "tree", "angle": 0}}, "vessel.angle", "between 0 and 90"),
+    ({"vessel": {"kind": "tree", "seed": -1}}, "vessel.seed", ">= 0"),
+    ({"vessel": {"kind": "mesh"}}, "vessel.file", "needs file"),
+    ({"vessel": {"kind": "mesh", "file": ""}}, "vessel.file", "file name"),
+    ({"vessel": {"kind": "mesh", "file": "x.stl", "scale": 0}}, "vessel.scale", "> 0"),
+    ({"vessel": {"kind": "mesh", "file": "no-such-mesh.stl"}}, "vessel.file", "does not exist"),
+    ({"vessel": {"kind": "mesh", "file": "x.stl", "radius": 3}}, "vessel.radius", "not a key"),
+]
+
+
+@pytest.mark.parametrize("data,key,words", BAD_NETWORKS,
+                         ids=[f"{k}-{i}" for i, (_, k, _) in enumerate(BAD_NETWORKS)])
+def test_network_tree_and_mesh_errors_name_the_key(data, key, words):
+    with pytest.raises(SceneError) as info:
+        parse_scene(data, source="s.yaml")
+    message = str(info.value)
+    assert message.startswith(f"s.yaml: {key}:"), message
+    assert words in message and "\n" not in message
+
+
+def _open_tube(path, radius=8.0, height=40.0):
+    trimesh = pytest.importorskip("trimesh")
+    tube = trimesh.creation.cylinder(radius=radius, height=height, sections=64)
+    tube.update_faces(np.abs(tube.face_normals[:, 2]) < 0.5)  # drop the caps: two open ends
+    tube.apply_translation([0, 0, height / 2])
+    tube.export(path)
+
+
+def test_mesh_file_is_relative_to_the_scene_and_round_trips(tmp_path):
+    (tmp_path / "shapes").mkdir()
+    _open_tube(tmp_path / "shapes" / "tube.stl")
+    path = tmp_path / "scene.yaml"
+    path.write_text("vessel: {kind: mesh, file: shapes/tube.stl, scale: 2.0}\n"
+                    "flow: {kind: uniform, velocity: [0, 0, 5]}\n")
+    s = load_scene(path)
+    assert s.vessel.file == str(tmp_path / "shapes" / "tube.stl") and s.vessel.scale == 2.0
+    # Defaults: 1.25 a inside the capped ends (here at z = 0 and z = 80 after scaling).
+    assert s.start[2] == pytest.approx(1.25) and s.target[2] == pytest.approx(80 - 1.25)
+    assert parse_scene(s.as_yaml()) == s
+    again = tmp_path / "elsewhere.yaml"
+    again.write_text(yaml.safe_dump(s.as_yaml()))
+    assert load_scene(again) == s
+
+
+def test_mesh_without_open_ends_needs_endpoints(tmp_path):
+    trimesh = pytest.importorskip("trimesh")
+    trimesh.creation.icosphere(radius=10).export(tmp_path / "ball.stl")
+    with pytest.raises(SceneError, match=r"^s\.yaml: start: .*open end"):
+        parse_scene({"vessel": {"kind": "mesh", "file": "ball.stl"}}, source="s.yaml",
+                    base=tmp_path)
+    s = parse_scene({"vessel": {"kind": "mesh", "file": "ball.stl"}, "start": [0, 0, 0],
+                     "target": [0, 0, 5]}, base=tmp_path)
+    assert s.start == (0.0, 0.0, 0.0)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import re
 import typing
 from dataclasses import replace
@@ -25,9 +26,12 @@ from pydantic import BaseModel, ConfigDict, ValidationError, create_model
 from pydantic.functional_validators import BeforeValidator
 from typing_extensions import Annotated
 
-from planner.config.specs import (FLOW_KINDS, ROBOT_RADIUS, VESSEL_KEYS, VESSEL_KINDS, CellSpec,
-                                  FlowKind, FlowSpec, RbcSpec, RobotSpec, SceneSpec, VesselKind,
-                                  VesselSpec)
+from planner.config.mesh_file import read_vessel_mesh
+from planner.config.network_graph import check_network, parse_edges, parse_nodes
+from planner.config.specs import (FLOW_KINDS, ROBOT_RADIUS, VESSEL_KEYS, VESSEL_KINDS,
+                                  CellSpec, FlowKind, FlowSpec, RbcSpec, RobotSpec,
+                                  SceneSpec, VesselKind, VesselSpec)
+from planner.config.tree import MAX_GENERATIONS, MURRAY_RATIO, tree_network
 from planner.errors import SceneError
 from planner.util.resources import bundled_scene_names, resolve_scene_path
 from planner.util.textfile import read_json, read_text
@@ -78,6 +82,13 @@ def _cell_list(value: Any) -> Any:
     return value
 
 
+def _list(value: Any) -> Any:
+    # The entries are checked by planner.config.network_graph, whose errors name the index.
+    if not isinstance(value, (list, tuple)):
+        raise ValueError(f"expected a list, got {value!r}")
+    return value
+
+
 def _pair(value: Any) -> Any:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise ValueError(f"expected [min, max], got {value!r}")
@@ -90,6 +101,7 @@ Boolean = Annotated[bool, BeforeValidator(_boolean)]
 Vector3 = Annotated[tuple[float, float, float], BeforeValidator(_vector3)]
 Pair = Annotated[tuple[Real, Real], BeforeValidator(_pair)]
 Text = Annotated[str, BeforeValidator(_text)]
+AnyList = Annotated[Any, BeforeValidator(_list)]
 
 #: The strict YAML type of each annotation the spec dataclasses use.
 _STRICT_TYPES: dict[Any, Any] = {
@@ -144,6 +156,9 @@ _VesselBlock = _yaml_block(
     VesselSpec,
     unset=tuple(f.name for f in dataclasses.fields(VesselSpec) if f.name != "kind"),
     kind=Literal[VESSEL_KINDS],
+    nodes=AnyList,
+    edges=AnyList,
+    file=Text,
 )
 _CellBlock = _yaml_block(CellSpec)
 _RbcBlock = _yaml_block(
@@ -164,7 +179,7 @@ class _SceneFile(_Block):
     target: Optional[Vector3] = None
 
 
-def _resolve_vessel(block: Any) -> VesselSpec:
+def _resolve_vessel(block: Any, base: Optional[Path] = None) -> VesselSpec:
     allowed = VESSEL_KEYS[block.kind]
     given = {k: v for k, v in block.model_dump().items() if k != "kind" and v is not None}
     for key in given:
@@ -173,6 +188,12 @@ def _resolve_vessel(block: Any) -> VesselSpec:
             raise SceneError(
                 f"vessel.{key}: not a key of a {block.kind} vessel (its keys: {keys})"
             )
+    if block.kind == VesselKind.NETWORK:
+        return _resolve_network(given)
+    if block.kind == VesselKind.TREE:
+        return _resolve_tree(VesselSpec(kind=block.kind, **given))
+    if block.kind == VesselKind.MESH:
+        return _resolve_mesh(given, base)
     spec = VesselSpec(kind=block.kind, **given)  # the keys not given keep their defaults
     clearance = ROBOT_RADIUS
     if block.kind == VesselKind.STRAIGHT:
@@ -200,6 +221,72 @@ def _resolve_vessel(block: Any) -> VesselSpec:
                 f"keep r0 < r_avg - {clearance:g} (r_avg is {spec.r_avg:g})"
             )
     return spec
+
+
+def _resolve_network(given: dict) -> VesselSpec:
+    for key, example in (("nodes", "[[x, y, z, radius], ...]"), ("edges", "[[i, j], ...]")):
+        if key not in given:
+            raise SceneError(f"vessel.{key}: a network vessel needs {key}: {example}")
+    nodes = parse_nodes(given["nodes"])
+    edges = parse_edges(given["edges"], nodes)
+    check_network(nodes, edges)
+    return VesselSpec(kind=VesselKind.NETWORK.value, nodes=nodes, edges=edges)
+
+
+def _resolve_tree(spec: VesselSpec) -> VesselSpec:
+    clearance = ROBOT_RADIUS
+    g = spec.generations
+    if not 0 <= g <= MAX_GENERATIONS:
+        raise SceneError(f"vessel.generations: must lie in 0..{MAX_GENERATIONS} (got {g})")
+    _positive("vessel.root_radius", spec.root_radius)
+    leaf = spec.root_radius * MURRAY_RATIO**g
+    if leaf <= clearance:
+        raise SceneError(
+            f"vessel.root_radius: the leaves' radius root_radius / 2^(generations/3) = {leaf:g} "
+            f"must exceed the robot's {clearance:g} a clearance"
+        )
+    _positive("vessel.root_length", spec.root_length)
+    if spec.root_length <= 2 * clearance:
+        raise SceneError(
+            f"vessel.root_length: must exceed {2 * clearance:g} a (got {spec.root_length:g})"
+        )
+    if not 0 < spec.length_ratio <= 2:
+        raise SceneError(f"vessel.length_ratio: must lie in (0, 2] (got {spec.length_ratio:g})")
+    if not 0 < spec.angle < 90:
+        raise SceneError(f"vessel.angle: must lie strictly between 0 and 90 degrees "
+                         f"(got {spec.angle:g})")
+    if spec.seed < 0:
+        raise SceneError(f"vessel.seed: must be >= 0 (got {spec.seed})")
+    for level in range(1, g + 1):
+        child = spec.root_length * spec.length_ratio**level
+        parent_radius = spec.root_radius * MURRAY_RATIO ** (level - 1)
+        if child <= parent_radius + clearance:
+            raise SceneError(
+                f"vessel.length_ratio: generation {level}'s segments ({child:g} a long) end "
+                f"inside their parent's junction sphere (radius {parent_radius:g} a); raise "
+                "length_ratio or root_length"
+            )
+    nodes, edges = tree_network(spec)
+    try:
+        check_network(nodes, edges, key="tree")
+    except SceneError as exc:  # a tree too large to index; say which keys made it
+        raise SceneError(f"vessel.generations: the tree these keys grow is not a valid vessel "
+                         f"({str(exc).partition(': ')[2]})") from None
+    return spec
+
+
+def _resolve_mesh(given: dict, base: Optional[Path]) -> VesselSpec:
+    if "file" not in given:
+        raise SceneError("vessel.file: a mesh vessel needs file: NAME (a surface mesh, relative "
+                         "to the scene file)")
+    scale = given.get("scale", VesselSpec.scale)
+    _positive("vessel.scale", scale)
+    path = Path(given["file"]).expanduser()
+    if not path.is_absolute() and base is not None:
+        path = base / path
+    path = Path(os.path.abspath(path))
+    read_vessel_mesh(path, scale)  # validates (SceneError "vessel.file: ..."); cached
+    return VesselSpec(kind=VesselKind.MESH.value, file=str(path), scale=float(scale))
 
 
 def _resolve_rbc(block: Any, vessel: VesselSpec, base: Optional[Path] = None) -> RbcSpec:
@@ -303,6 +390,9 @@ def _resolve_flow(block: Any, vessel: VesselSpec) -> FlowSpec:
     if block.kind == FlowKind.POISEUILLE:
         if vessel.kind == VesselKind.FREE:
             raise SceneError("flow.kind: a poiseuille flow needs a vessel; free space has none")
+        if vessel.kind == VesselKind.MESH:
+            raise SceneError("flow.kind: a poiseuille flow needs a vessel axis, and a mesh "
+                             "vessel has none; use a uniform flow (or a network vessel)")
         if block.max_speed is None:
             raise SceneError("flow.max_speed: a poiseuille flow needs max_speed (a/τ)")
         return FlowSpec(block.kind, max_speed=block.max_speed)
@@ -359,8 +449,8 @@ def parse_scene(data: Any, source: str = "scene", base: Optional[str | Path] = N
     source : str
         Name used in error messages (usually the file path).
     base : str or Path, optional
-        Folder that a relative ``rbc.file`` is read from (the scene file's; default the
-        working folder).
+        Folder that a relative ``rbc.file`` or ``vessel.file`` is read from (the scene file's;
+        default the working folder).
 
     Raises
     ------
@@ -374,21 +464,23 @@ def parse_scene(data: Any, source: str = "scene", base: Optional[str | Path] = N
     except ValidationError as exc:
         first = exc.errors()[0]
         raise SceneError(f"{source}: {_describe(first)}") from None
+    folder = None if base is None else Path(base)
     try:
-        vessel = _resolve_vessel(raw.vessel)
-        rbc = _resolve_rbc(raw.rbc, vessel, None if base is None else Path(base))
+        vessel = _resolve_vessel(raw.vessel, folder)
+        rbc = _resolve_rbc(raw.rbc, vessel, folder)
         flow = _resolve_flow(raw.flow, vessel)
         robot = _resolve_robot(raw.robot)
+        # Inside the try: a mesh's default endpoints read its ends, which may be missing.
+        return SceneSpec(
+            vessel=vessel,
+            rbc=rbc,
+            flow=flow,
+            robot=robot,
+            start=None if raw.start is None else tuple(raw.start),  # type: ignore[arg-type]
+            target=None if raw.target is None else tuple(raw.target),  # type: ignore[arg-type]
+        )
     except SceneError as exc:
         raise SceneError(f"{source}: {exc}") from None
-    return SceneSpec(
-        vessel=vessel,
-        rbc=rbc,
-        flow=flow,
-        robot=robot,
-        start=None if raw.start is None else tuple(raw.start),  # type: ignore[arg-type]
-        target=None if raw.target is None else tuple(raw.target),  # type: ignore[arg-type]
-    )
 
 
 def load_scene(path: str | Path) -> SceneSpec:

@@ -7,10 +7,17 @@ generated from these dataclasses.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field, replace
 from enum import Enum
 from typing import Any, Optional
+
+import numpy as np
+
+from planner.config.network_graph import INSIDE_EXCESS, NetworkArrays, network_arrays
+from planner.config.tree import tree_network
+from planner.errors import SceneError
 
 # ---------------------------------------------------------------------------------------------
 # The one list of each kind.
@@ -29,6 +36,9 @@ class VesselKind(_Kind):
     FREE = "free"
     STRAIGHT = "straight"
     CURVED = "curved"
+    NETWORK = "network"
+    TREE = "tree"
+    MESH = "mesh"
 
 
 class FlowKind(_Kind):
@@ -58,14 +68,28 @@ VESSEL_KEYS: dict[str, tuple[str, ...]] = {
     VesselKind.FREE: (),
     VesselKind.STRAIGHT: ("radius", "length"),
     VesselKind.CURVED: ("length", "k1", "k2", "r0", "r1", "r_avg"),
+    VesselKind.NETWORK: ("nodes", "edges"),
+    VesselKind.TREE: ("generations", "root_radius", "root_length", "length_ratio", "angle",
+                      "seed"),
+    VesselKind.MESH: ("file", "scale"),
 }
+
+#: The kinds whose lumen is a network of round cones (a tree is expanded to one).
+NETWORK_KINDS: tuple[str, ...] = (VesselKind.NETWORK, VesselKind.TREE)
+#: How far inside a mesh's capped end the default endpoints sit, a: the robot's 1 a plus the
+#: clearance field's documented error bound (0.1 a) with room to spare.
+MESH_END_INSET = ROBOT_RADIUS + 0.25
 
 
 @dataclass(frozen=True)
 class VesselSpec:
     """Vessel geometry (docs/method.md §2). Unused fields keep their defaults and are ignored.
 
-    ``kind`` is one of :data:`VESSEL_KINDS`.
+    ``kind`` is one of :data:`VESSEL_KINDS`. A network's ``nodes`` are ``(x, y, z, radius)``
+    and its ``edges`` ``(i, j)`` or ``(i, j, r_i, r_j)`` (node indices, then the edge's own end
+    radii); a tree's fields are those of :mod:`planner.config.tree` (``angle`` in degrees); a
+    mesh's ``file`` is an absolute path once the scene is read and ``scale`` is a per file
+    unit.
     """
 
     kind: str
@@ -76,12 +100,47 @@ class VesselSpec:
     r0: float = 10.0
     r1: float = 15.0
     r_avg: float = 25.0
+    nodes: Optional[tuple[tuple[float, float, float, float], ...]] = None
+    edges: Optional[tuple[tuple[float, ...], ...]] = None
+    generations: int = 3
+    root_radius: float = 25.0
+    root_length: float = 150.0
+    length_ratio: float = 0.8
+    angle: float = 35.0
+    seed: int = 0
+    file: Optional[str] = None
+    scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        # Lists given in code become the tuples a scene file gives (hashable, comparable).
+        try:
+            if self.nodes is not None:
+                object.__setattr__(self, "nodes", tuple(tuple(float(v) for v in n)
+                                                        for n in self.nodes))
+            if self.edges is not None:
+                object.__setattr__(self, "edges", tuple(
+                    (int(e[0]), int(e[1])) + tuple(float(r) for r in e[2:]) for e in self.edges))
+        except (TypeError, ValueError, IndexError):
+            pass  # left as given: the scene reader's checks say what is wrong
 
     def as_yaml(self) -> dict:
         out: dict[str, Any] = {"kind": self.kind}
         for key in VESSEL_KEYS[self.kind]:
-            out[key] = getattr(self, key)
+            value = getattr(self, key)
+            if key == "nodes":
+                value = [list(n) for n in value]
+            elif key == "edges":  # indices as ints, radii as floats
+                value = [[int(e[0]), int(e[1])] + [float(r) for r in e[2:]] for e in value]
+            out[key] = value
         return out
+
+    def network_arrays(self) -> NetworkArrays:
+        """The network of a network or tree vessel (a tree expanded by
+        :func:`~planner.config.tree.tree_network`), every edge radius resolved. Built once per
+        spec."""
+        if self.kind not in NETWORK_KINDS:
+            raise ValueError(f"a {self.kind} vessel is not a network")
+        return _network_of(self)
 
 
 @dataclass(frozen=True)
@@ -154,6 +213,8 @@ class SceneSpec:
     target: Optional[tuple[float, float, float]] = None
 
     def __post_init__(self) -> None:
+        if self.start is not None and self.target is not None:
+            return  # a mesh's defaults read its file: only look them up when needed
         start, target = default_endpoints(self.vessel)
         if self.start is None:
             object.__setattr__(self, "start", start)
@@ -187,11 +248,33 @@ class SceneSpec:
         return out
 
 
+@functools.lru_cache(maxsize=16)
+def _network_of(spec: VesselSpec) -> NetworkArrays:
+    if spec.kind == VesselKind.TREE:
+        nodes, edges = tree_network(spec)
+    else:
+        nodes, edges = spec.nodes, spec.edges
+    arrays = network_arrays(nodes, edges)
+    for a in arrays:
+        a.flags.writeable = False  # shared by every caller of the cache
+    return arrays
+
+
 def default_endpoints(vessel: VesselSpec) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Default start and target: the vessel axis one robot radius inside each end; free space:
-    origin to (30, 30, 30), one of the eight free-space targets of docs/method.md §8."""
+    origin to (30, 30, 30), one of the eight free-space targets of docs/method.md §8.
+
+    Networks and trees: 1 a (plus 1e-9 of it) inside the first and second open ends in node
+    order (a tree's root and first leaf). Meshes: :data:`MESH_END_INSET` inside the first two
+    capped ends, along their inward normals.
+    """
     if vessel.kind == VesselKind.FREE:
         return (0.0, 0.0, 0.0), (30.0, 30.0, 30.0)
+    if vessel.kind in NETWORK_KINDS:
+        arrays = vessel.network_arrays()
+        return arrays.inside_point(0), arrays.inside_point(1)
+    if vessel.kind == VesselKind.MESH:
+        return _mesh_endpoints(vessel)
     z0, z1 = ROBOT_RADIUS, vessel.length - ROBOT_RADIUS
     if vessel.kind == VesselKind.STRAIGHT:
         return (0.0, 0.0, z0), (0.0, 0.0, z1)
@@ -199,3 +282,22 @@ def default_endpoints(vessel: VesselSpec) -> tuple[tuple[float, ...], tuple[floa
         (0.0, vessel.r1 * math.cos(vessel.k1 * z0), z0),
         (0.0, vessel.r1 * math.cos(vessel.k1 * z1), z1),
     )
+
+
+def _mesh_endpoints(vessel: VesselSpec) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    from planner.config.mesh_file import read_vessel_mesh
+
+    if vessel.file is None:
+        raise SceneError("vessel.file: a mesh vessel needs a file")
+    ends = read_vessel_mesh(vessel.file, vessel.scale).ends
+    if len(ends) < 2:
+        raise SceneError(
+            f"start: the mesh {vessel.file} has {len(ends)} open end(s) (capped boundary "
+            "loops); give start and target, or use a mesh with two open ends"
+        )
+    points = []
+    for centre, normal, _ in ends[:2]:
+        p = np.asarray(centre, dtype=float) + MESH_END_INSET * (1.0 + INSIDE_EXCESS) * \
+            np.asarray(normal, dtype=float)
+        points.append((float(p[0]), float(p[1]), float(p[2])))
+    return points[0], points[1]

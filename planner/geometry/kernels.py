@@ -6,7 +6,9 @@ registered in the point's bin of a uniform grid (:mod:`planner.geometry.spatial`
 
 The world reaches every kernel as one :class:`WorldArrays` (see :meth:`World.kernel_args`), a
 flat named tuple that numba compiles like a plain one: its fields are read by name at no cost
-(calling a kernel from Python costs ~1.5 µs more than with a plain tuple). The
+(calling a kernel from Python costs ~1.5 µs more than with a plain tuple). Networks and meshes
+have struct types of their own (:data:`VESSEL_FAMILIES`); the vessel tests that differ between
+them are chosen per type when a kernel compiles (``numba.extending.overload``). The
 cell shape is that of :mod:`planner.geometry.rbc`, whose constants numba freezes into the
 compiled code (so a change to them needs the cache cleared: numba only watches this file).
 """
@@ -20,8 +22,13 @@ from typing import NamedTuple
 import numba
 import numpy as np
 from numba import njit, prange
+from numba.extending import overload
 
 from planner.config import VESSEL_KINDS, VesselKind
+from planner.geometry.clearance_field import trilinear
+from planner.geometry.network_kernels import (  # noqa: F401  (re-exported)
+    deepest_segment, inside_network, segment_bin, segment_coords, segment_depth, segment_inside,
+    segment_section_radius)
 from planner.geometry.rbc import (
     HALF_THICKNESS_PER_SCALE,
     RADIUS_PER_SCALE,
@@ -35,23 +42,53 @@ KIND_CODES = {kind: code for code, kind in enumerate(VESSEL_KINDS)}
 KIND_FREE = KIND_CODES[VesselKind.FREE]
 KIND_STRAIGHT = KIND_CODES[VesselKind.STRAIGHT]
 KIND_CURVED = KIND_CODES[VesselKind.CURVED]
+#: Networks and trees (a tree is expanded to a network when its vessel is built).
+KIND_NETWORK = KIND_CODES[VesselKind.NETWORK]
+KIND_MESH = KIND_CODES[VesselKind.MESH]
 
 
-class VesselParams(NamedTuple):
-    """A vessel as the kernels read it (:meth:`Vessel.kernel_params`); lengths in a.
+class SegmentArrays(NamedTuple):
+    """A network vessel's E segments as the kernels read them (:mod:`planner.geometry.network`);
+    lengths in a. Each segment is the round cone between the sphere (``seg_a``, ``seg_ra``) and
+    the sphere (``seg_b``, ``seg_rb``), cut flat at an open end (``seg_open_a``/``_b``).
 
-    Only the fields of ``kind`` matter: straight uses ``radius`` and ``length``, curved
-    ``length``, ``k1``, ``k2``, ``r0``, ``r1`` and ``r_avg``; free space none.
+    ``seg_u`` is the unit axis a → b, ``seg_len`` its length, ``seg_slope`` = sin θ =
+    (r_a − r_b) / length and ``seg_cos`` = cos θ (θ the cone's half-angle); ``seg_flux`` is
+    the segment's Hagen–Poiseuille flux relative to the inlet's, signed along ``seg_u``, and
+    ``inlet_r2`` the squared radius of the inlet (docs/method.md §2, network flow). The bins
+    are a uniform grid in CSR form like :class:`CellBins`: bin b holds the segments
+    ``seg_bin_items[seg_bin_start[b]:seg_bin_start[b + 1]]`` that come near it.
+    Other kinds carry empty arrays (E = 0).
     """
 
-    kind: int  # KIND_FREE, KIND_STRAIGHT or KIND_CURVED
-    radius: float
-    length: float
-    k1: float
-    k2: float
-    r0: float
-    r1: float
-    r_avg: float
+    seg_a: np.ndarray  # (E, 3) float64
+    seg_b: np.ndarray  # (E, 3) float64
+    seg_u: np.ndarray  # (E, 3) float64, unit
+    seg_len: np.ndarray  # (E,) float64
+    seg_ra: np.ndarray  # (E,) float64
+    seg_rb: np.ndarray  # (E,) float64
+    seg_slope: np.ndarray  # (E,) float64
+    seg_cos: np.ndarray  # (E,) float64
+    seg_open_a: np.ndarray  # (E,) bool
+    seg_open_b: np.ndarray  # (E,) bool
+    seg_flux: np.ndarray  # (E,) float64
+    inlet_r2: float  # a²
+    seg_bin_lo: np.ndarray  # (3,) float64, a
+    seg_inv_bin: float  # 1/a
+    seg_bin_dims: np.ndarray  # (3,) int64
+    seg_bin_start: np.ndarray  # (n_bins + 1,) int64
+    seg_bin_items: np.ndarray  # int64 segment indices
+
+
+class FieldArrays(NamedTuple):
+    """A mesh vessel's clearance field (:class:`~planner.geometry.clearance_field.ClearanceField`):
+    signed distance to the surface (a, positive inside) at the grid nodes
+    ``field_lo + (i, j, k) / field_inv_h``; other kinds carry an empty grid."""
+
+    field_lo: np.ndarray  # (3,) float64, a
+    field_inv_h: float  # 1/a
+    field_dims: np.ndarray  # (3,) int64
+    field_values: np.ndarray  # (nx, ny, nz) float32, a
 
 
 class CellBins(NamedTuple):
@@ -85,19 +122,88 @@ def flat_struct(name: str, module: str, doc: str, *parts) -> type:
     return struct
 
 
-WorldArrays = flat_struct(
+VesselParams = flat_struct(
+    "VesselParams", __name__,
+    """A free, straight or curved vessel as the kernels read it (:meth:`Vessel.kernel_params`);
+    lengths in a. Straight uses ``radius`` and ``length``, curved ``length``, ``k1``, ``k2``,
+    ``r0``, ``r1`` and ``r_avg``; free space none.""",
+    ("kind", int),  # KIND_FREE, KIND_STRAIGHT or KIND_CURVED (KIND_NETWORK, KIND_MESH below)
+    ("radius", float),
+    ("length", float),
+    ("k1", float),
+    ("k2", float),
+    ("r0", float),
+    ("r1", float),
+    ("r_avg", float),
+)
+NetworkVesselParams = flat_struct(
+    "NetworkVesselParams", __name__,
+    """A network or tree vessel as the kernels read it: the :class:`VesselParams` fields (kind
+    ``KIND_NETWORK``) and the :class:`SegmentArrays`.""",
+    VesselParams, SegmentArrays,
+)
+MeshVesselParams = flat_struct(
+    "MeshVesselParams", __name__,
+    """A mesh vessel as the kernels read it: the :class:`VesselParams` fields (kind
+    ``KIND_MESH``) and the :class:`FieldArrays`.""",
+    VesselParams, FieldArrays,
+)
+#: The three vessel struct families. Each is its own numba type, so every kernel is compiled
+#: once per family and a straight or curved vessel's kernels hold no network or mesh code:
+#: numba copies (increfs) every array of a struct at each inlined call, ~25 ns per array per
+#: point, so carrying the network's 13 arrays in every world made every point test ~3×
+#: slower (measured: 200 k feasibility tests on data/curved.yaml, 40 ms → 122 ms).
+VESSEL_FAMILIES = (VesselParams, NetworkVesselParams, MeshVesselParams)
+
+
+def family_structs(name: str, module: str, doc: str, *parts) -> dict:
+    """One :func:`flat_struct` per vessel family: the family's fields, then ``parts``.
+
+    Returns ``{VesselParams: name, NetworkVesselParams: "Network" + name, MeshVesselParams:
+    "Mesh" + name}`` (the classes); the caller binds each at module level under its name so
+    that numba's cache and pickle find it. Build an instance with :func:`build_struct`.
+    """
+    prefixes = {VesselParams: "", NetworkVesselParams: "Network", MeshVesselParams: "Mesh"}
+    return {family: flat_struct(prefixes[family] + name, module, doc, family, *parts)
+            for family in VESSEL_FAMILIES}
+
+
+def build_struct(classes: dict, vessel, **fields):
+    """The struct of ``classes`` (:func:`family_structs`) for the family of ``vessel`` (a
+    vessel params struct), holding its fields and ``fields``."""
+    return classes[type(vessel)](**vessel._asdict(), **fields)
+
+
+def struct_family(struct_type) -> str:
+    """``'network'``, ``'mesh'`` or ``'axis'``: the family of a numba struct type (at compile
+    time, from its field names)."""
+    names = getattr(struct_type, "fields", ())
+    if "seg_a" in names:
+        return "network"
+    if "field_values" in names:
+        return "mesh"
+    return "axis"
+
+
+_WORLD_PARTS = (("centers", np.ndarray), ("axes", np.ndarray), ("scales", np.ndarray),
+                ("bound_r2", np.ndarray), CellBins)
+_WORLD_STRUCTS = family_structs(
     "WorldArrays", __name__,
-    """A world as the kernels read it (:meth:`World.kernel_args`): the :class:`VesselParams`
-    fields, then the M cells (``centers`` (M, 3) a, unit ``axes`` (M, 3), ``scales`` (M,) a,
+    """A world as the kernels read it (:meth:`World.kernel_args`): its vessel family's fields,
+    then the M cells (``centers`` (M, 3) a, unit ``axes`` (M, 3), ``scales`` (M,) a,
     ``bound_r2`` (M,): squared radius of each inflated bounding sphere, a²), then the
     :class:`CellBins` fields.""",
-    VesselParams,
-    ("centers", np.ndarray),
-    ("axes", np.ndarray),
-    ("scales", np.ndarray),
-    ("bound_r2", np.ndarray),
-    CellBins,
+    *_WORLD_PARTS,
 )
+WorldArrays = _WORLD_STRUCTS[VesselParams]
+NetworkWorldArrays = _WORLD_STRUCTS[NetworkVesselParams]
+MeshWorldArrays = _WORLD_STRUCTS[MeshVesselParams]
+
+
+def world_arrays(vessel, **cells):
+    """The :data:`WorldArrays` of ``vessel``'s family (``vessel`` a vessel params struct),
+    with the cell fields ``cells``."""
+    return build_struct(_WORLD_STRUCTS, vessel, **cells)
 
 
 @njit(cache=True, inline="always")
@@ -110,19 +216,95 @@ def section(vessel, z):
     return 0.0, vessel.radius
 
 
+# --- network segments: planner.geometry.network_kernels -------------------------------------
+
+
+# --- mesh clearance field -----------------------------------------------------------------
+
+
 @njit(cache=True, inline="always")
+def field_clearance(vessel, x, y, z):
+    """A mesh vessel's clearance at (x, y, z): the interpolated signed distance to its surface,
+    a, positive inside (:func:`planner.geometry.clearance_field.trilinear`; a large negative
+    number outside the field's grid)."""
+    return trilinear(vessel.field_lo, vessel.field_inv_h, vessel.field_dims,
+                     vessel.field_values, x, y, z)
+
+
+def vessel_depth(vessel, x, y, z):
+    """Signed clearance of (x, y, z) from the vessel's wall and ends, a, positive inside:
+    network, the deepest segment's depth (1-Lipschitz); mesh, the clearance field; straight
+    and curved, the least of the distances to the ends and to the wall in the z-slice; free
+    space, +inf. ``inside_vessel(v, x, y, z, c)`` is ``vessel_depth >= c`` (up to rounding).
+
+    Compiled code only (the implementation is chosen per vessel family, see
+    :data:`VESSEL_FAMILIES`); :func:`vessel_depth_points` serves Python.
+    """
+    raise TypeError("vessel_depth runs in compiled code; use vessel_depth_points")
+
+
+@overload(vessel_depth)
+def _vessel_depth_family(vessel, x, y, z):
+    family = struct_family(vessel)
+    if family == "network":
+        def network(vessel, x, y, z):
+            return deepest_segment(vessel, x, y, z)[1]
+        return network
+    if family == "mesh":
+        def mesh(vessel, x, y, z):
+            return field_clearance(vessel, x, y, z)
+        return mesh
+
+    def axis(vessel, x, y, z):
+        if vessel.kind == KIND_FREE:
+            return math.inf
+        yc, radius = section(vessel, z)
+        dy = y - yc
+        return min(z, vessel.length - z, radius - math.sqrt(x * x + dy * dy))
+    return axis
+
+
+@njit(cache=True)
+def vessel_depth_points(vessel, points):
+    """:func:`vessel_depth` at many points, (P, 3) -> (P,), a."""
+    out = np.empty(points.shape[0])
+    for p in range(points.shape[0]):
+        out[p] = vessel_depth(vessel, points[p, 0], points[p, 1], points[p, 2])
+    return out
+
+
 def inside_vessel(vessel, x, y, z, clearance):
-    """True when (x, y, z) is inside the vessel with ``clearance`` from the wall and ends."""
-    if vessel.kind == KIND_FREE:
-        return True
-    if z < clearance or z > vessel.length - clearance:
-        return False
-    yc, radius = section(vessel, z)
-    limit = radius - clearance
-    if limit < 0.0:
-        return False
-    dy = y - yc
-    return x * x + dy * dy <= limit * limit
+    """True when (x, y, z) is inside the vessel with ``clearance`` from the wall and ends.
+
+    Compiled code only; the implementation is chosen per vessel family.
+    """
+    raise TypeError("inside_vessel runs in compiled code")
+
+
+@overload(inside_vessel)
+def _inside_vessel_family(vessel, x, y, z, clearance):
+    family = struct_family(vessel)
+    if family == "network":
+        def network(vessel, x, y, z, clearance):
+            return inside_network(vessel, x, y, z, clearance)
+        return network
+    if family == "mesh":
+        def mesh(vessel, x, y, z, clearance):
+            return field_clearance(vessel, x, y, z) >= clearance
+        return mesh
+
+    def axis(vessel, x, y, z, clearance):
+        if vessel.kind == KIND_FREE:
+            return True
+        if z < clearance or z > vessel.length - clearance:
+            return False
+        yc, radius = section(vessel, z)
+        limit = radius - clearance
+        if limit < 0.0:
+            return False
+        dy = y - yc
+        return x * x + dy * dy <= limit * limit
+    return axis
 
 
 @njit(cache=True, inline="always")

@@ -1,10 +1,12 @@
 """Random sequential placement of non-overlapping cells to a volume fraction.
 
 The method is docs/method.md §2. Candidates (scale ``s ~ U[lo, hi]``, a uniformly random axis,
-a centre uniform in the vessel) are drawn in batches (near the target, scales are capped so a
-cell cannot overshoot it); a candidate is kept when its whole surface lies inside the vessel, it
-keeps a small gap from every cell kept so far, it leaves the ``keep_clear`` robot positions
-free, and it does not push the volume fraction past the target's upper tolerance. Placement
+a centre uniform in the vessel's box for straight and curved vessels, in the lumen itself for
+networks and meshes, :meth:`Vessel.sample_lumen`) are drawn in batches (near the target,
+scales are capped so a cell cannot overshoot it); a candidate is kept when its whole surface
+lies inside the vessel, it keeps a small gap from every cell kept so far, it leaves the
+``keep_clear`` robot positions free, and it does not push the volume fraction past the
+target's upper tolerance. Placement
 stops once ``Σ V_cell / V_vessel`` is within ±0.5 percentage points of the target.
 
 The result depends only on the vessel and the ``rbc`` block (seed included), so the same
@@ -127,6 +129,9 @@ def place_cells(
     enough = target - min(tol, 0.5 * float(cell_volume(lo_s)))
 
     backtracks = 0
+    # Each kept cell's surface points (K, 3), for the overlap tests of later candidates:
+    # computed once (26 KB a cell) instead of again for every neighbouring candidate.
+    surfaces: list = []
     while placed < enough:
         # Near the end, a full-size cell would overshoot the window: draw smaller ones, and if
         # even the smallest would, take the last cell back (small vessels, where one cell is
@@ -141,10 +146,14 @@ def place_cells(
             continue
         s = rng.uniform(lo_s, min(hi_s, s_cap), batch)
         n = random_unit_vectors(rng, batch)
-        c = rng.uniform(box_lo, box_hi, (batch, 3))
+        if vessel.has_axis:
+            c = rng.uniform(box_lo, box_hi, (batch, 3))
+        else:  # a network or mesh can fill a small part of its box: draw in the lumen
+            c = vessel.sample_lumen(rng, batch)
         v = cell_volume(s)
         ok = vessel.inside(c)
         surf = _surface_points(c[ok], n[ok], s[ok])
+        row = np.cumsum(ok) - 1  # candidate q's row of surf
         inside = np.zeros(batch, dtype=bool)
         inside[ok] = vessel.inside(surf).all(axis=1)
         for q in range(batch):
@@ -162,10 +171,14 @@ def place_cells(
                 near = np.nonzero(d < bound[:count] + b + CELL_GAP)[0]
             else:
                 near = np.zeros(0, dtype=int)
-            if near.size and _overlaps(c[q], n[q], s[q], centers[near], axes[near], scales[near]):
+            if near.size and _overlaps(surf[row[q]], c[q], n[q], s[q],
+                                       np.stack([surfaces[j] for j in near]), centers[near],
+                                       axes[near], scales[near]):
                 misses += 1
                 continue
             centers[count], axes[count], scales[count], bound[count] = c[q], n[q], s[q], b
+            del surfaces[count:]  # cells taken back
+            surfaces.append(surf[row[q]].copy())
             count += 1
             placed += v[q]
             misses = 0
@@ -211,10 +224,10 @@ def listed_cells(vessel: Vessel, cells: tuple[CellSpec, ...]) -> Cells:
     return Cells(centers, axes, scales)
 
 
-def _overlaps(center, axis, scale, centers, axes, scales) -> bool:
-    """Whether a candidate cell comes within CELL_GAP of any of the given cells."""
-    mine = _surface_points(center[None], axis[None], np.array([scale]))[0]  # (K, 3)
-    theirs = _surface_points(centers, axes, scales)  # (J, K, 3)
+def _overlaps(mine, center, axis, scale, theirs, centers, axes, scales) -> bool:
+    """Whether a candidate cell comes within CELL_GAP of any of the given cells; ``mine``
+    (K, 3) and ``theirs`` (J, K, 3) are their :func:`_surface_points` (the same numbers
+    whether computed for one cell or many)."""
     for j in range(len(scales)):
         if _inside_shape(mine, centers[j], axes[j], scales[j], CELL_GAP).any():
             return True

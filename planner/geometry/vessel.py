@@ -1,25 +1,43 @@
-"""Vessel geometry (docs/method.md §2): free space, a straight cylinder and the curved vessel.
+"""Vessel geometry (docs/method.md §2): free space, a straight cylinder, the curved vessel,
+networks (and trees, expanded to networks) and meshes.
 
-Every vessel runs along z from 0 to L. Its cross-section in each z-slice is a disc of radius
-``R_c(z)`` centred on the axis point ``(x_c(z), y_c(z))``; distances to the axis are measured
-in that slice, which is how the authors defined the curved vessel [impl].
+A straight or curved vessel runs along z from 0 to L. Its cross-section in each z-slice is a
+disc of radius ``R_c(z)`` centred on the axis point ``(x_c(z), y_c(z))``; distances to the axis
+are measured in that slice, which is how the authors defined the curved vessel [impl].
 
     straight:  x_c = 0, y_c = 0,                R_c = R
     curved:    x_c = 0, y_c = r1 cos(k1 z),     R_c = r0 cos(k2 z) + r_avg
 
 A robot centre is feasible when it keeps 1 a from the wall and the ends:
-``d <= R_c - 1`` and ``1 <= z <= L - 1``. Lengths are in a.
+``d <= R_c - 1`` and ``1 <= z <= L - 1``. The z-slice methods (``section_radius``,
+``axis_offset``, ``tangent``...) belong to these two kinds only; :meth:`Vessel.direction_at`
+gives a local direction in every kind.
+
+A network's lumen is a union of cut round cones (:mod:`planner.geometry.network`); a mesh's is
+the inside of a closed surface, tested through its clearance field
+(:mod:`planner.geometry.clearance_field`). Lengths are in a.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
+from numba import njit, prange
 
-from planner.config import VesselKind, VesselSpec
-from planner.geometry.kernels import KIND_CODES, VesselParams
+from planner.config import NETWORK_KINDS, ROBOT_RADIUS, VesselKind, VesselSpec
+from planner.config.mesh_file import read_vessel_mesh
+from planner.geometry import kernels
+from planner.geometry.clearance_field import load_or_build
+from planner.geometry.kernels import (KIND_CODES, KIND_MESH, KIND_NETWORK, MeshVesselParams,
+                                      NetworkVesselParams, VesselParams)
+from planner.geometry.network import NetworkGeometry, sample_lumen
+
+#: The clearance a robot centre keeps from the wall and the ends, a.
+ROBOT_CLEARANCE = ROBOT_RADIUS
 
 
 @dataclass(frozen=True)
@@ -43,9 +61,129 @@ class Vessel:
         return self.spec.kind == VesselKind.FREE
 
     @property
+    def is_network(self) -> bool:
+        """A network or a tree (whose lumen is a union of round cones)."""
+        return self.spec.kind in NETWORK_KINDS
+
+    @property
+    def is_mesh(self) -> bool:
+        return self.spec.kind == VesselKind.MESH
+
+    @property
+    def has_axis(self) -> bool:
+        """Straight or curved: a vessel along z with the z-slice methods below."""
+        return self.spec.kind in (VesselKind.STRAIGHT, VesselKind.CURVED)
+
+    @property
     def length(self) -> float:
-        """Length L along z, a (infinite for free space)."""
-        return math.inf if self.is_free else self.spec.length
+        """Length L along z, a (infinite for free space); a network's: the sum of its segment
+        lengths; a mesh's: the distance between its first two open ends (else the diagonal of
+        its bounding box)."""
+        if self.is_free:
+            return math.inf
+        if self.is_network:
+            return self.network.length
+        if self.is_mesh:
+            ends = self.mesh.ends
+            if len(ends) >= 2:
+                return float(np.linalg.norm(ends[1].center - ends[0].center))
+            lo, hi = self.bounds()
+            return float(np.linalg.norm(hi - lo))
+        return self.spec.length
+
+    # --- networks and meshes ------------------------------------------------------------------
+
+    @functools.cached_property
+    def network(self) -> NetworkGeometry:
+        """The segments of a network or tree vessel (built on first use)."""
+        if not self.is_network:
+            raise ValueError(f"a {self.kind} vessel has no segments")
+        return NetworkGeometry.build(self.spec.network_arrays())
+
+    @functools.cached_property
+    def mesh(self):
+        """The capped, oriented surface of a mesh vessel
+        (:class:`~planner.config.mesh_file.VesselMesh`)."""
+        if not self.is_mesh:
+            raise ValueError(f"a {self.kind} vessel has no mesh")
+        return read_vessel_mesh(self.spec.file, self.spec.scale)
+
+    @functools.cached_property
+    def clearance_field(self):
+        """A mesh vessel's :class:`~planner.geometry.clearance_field.ClearanceField` (from its
+        cache when one exists)."""
+        return load_or_build(self.mesh)
+
+    def open_ends(self) -> list[tuple[np.ndarray, np.ndarray, float]]:
+        """(centre (3,), inward unit normal (3,), radius) per open end, a: a network's in node
+        order, a mesh's capped ends in file order, a straight or curved vessel's two ends."""
+        if self.is_network:
+            return self.network.open_ends()
+        if self.is_mesh:
+            return [(np.array(c), np.array(n), float(r)) for c, n, r in self.mesh.ends]
+        if self.is_free:
+            return []
+        z = np.array([0.0, self.spec.length])
+        points = self.axis_point(z)
+        tangent = self.tangent(z)
+        radius = self.section_radius(z)
+        return [(points[0], tangent[0], float(radius[0])),
+                (points[1], -tangent[1], float(radius[1]))]
+
+    def part_boxes(self) -> np.ndarray:
+        """Boxes whose union covers the lumen, shape (K, 2, 3): (lo, hi) per box, a; a network's
+        are its segments' exact boxes, every other bounded kind has one box, :meth:`bounds`."""
+        if self.is_network:
+            return self.network.boxes.copy()
+        lo, hi = self.bounds()
+        return np.stack([lo, hi])[None]
+
+    def direction_at(self, points: np.ndarray) -> Optional[np.ndarray]:
+        """A unit local direction of the vessel at each point, shape ``points.shape``: straight
+        and curved, the axis tangent of the z-slice (toward +z); network, the axis of the
+        segment the point lies deepest in, from its edge's first node to its second (zeros
+        outside the lumen); mesh and free space: None (no axis is defined)."""
+        points = np.asarray(points, dtype=float)
+        if self.has_axis:
+            return self.tangent(points[..., 2])
+        if not self.is_network:
+            return None
+        pts = np.ascontiguousarray(points.reshape(-1, 3))
+        e = np.empty(len(pts), dtype=np.int64)
+        depth = np.empty(len(pts))
+        _deepest_points(self.kernel_params(), pts, e, depth)
+        u = np.zeros((len(pts), 3))
+        inside = e >= 0
+        u[inside] = self.network.fields.seg_u[e[inside]]
+        return u.reshape(points.shape)
+
+    def default_heading(self, point) -> tuple[float, float, float]:
+        """The heading a robot starts with at ``point`` (3,) when none is given: the local
+        direction of the vessel (:meth:`direction_at`); in a mesh the inward normal of the
+        nearest capped end; +x in free space or where no direction is defined."""
+        p = np.asarray(point, dtype=float).reshape(3)
+        u = self.direction_at(p[None]) if not self.is_free else None
+        if u is not None and np.linalg.norm(u[0]) > 0:
+            return tuple(float(v) for v in u[0])
+        if self.is_mesh and self.open_ends():
+            ends = self.open_ends()
+            nearest = min(ends, key=lambda end: float(np.linalg.norm(end[0] - p)))
+            return tuple(float(v) for v in nearest[1])
+        return (1.0, 0.0, 0.0)
+
+    def sample_lumen(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """n points uniform in the lumen, (n, 3) a: a network draws per segment (in proportion
+        to its volume), any other bounded kind by rejection in :meth:`bounds`."""
+        if self.is_network:
+            return sample_lumen(self.network, rng, n)
+        lo, hi = self.bounds()
+        out, have = [], 0
+        while have < n:
+            c = rng.uniform(lo, hi, (max(2 * (n - have), 64), 3))
+            c = c[self.inside(c)]
+            out.append(c)
+            have += len(c)
+        return np.concatenate(out)[:n]
 
     # --- axis and section --------------------------------------------------------------------
 
@@ -94,6 +232,12 @@ class Vessel:
         points = np.asarray(points, dtype=float)
         if self.is_free:
             return np.ones(points.shape[:-1], dtype=bool)
+        if not self.has_axis:
+            pts = np.ascontiguousarray(points.reshape(-1, 3))
+            out = np.empty(len(pts), dtype=np.bool_)
+            with kernels.threads_for(len(pts)):
+                _inside_points(self.kernel_params(), pts, float(clearance), out)
+            return out.reshape(points.shape[:-1])
         z = points[..., 2]
         d = self.axis_distance(points)
         return (
@@ -104,12 +248,18 @@ class Vessel:
 
     # --- sizes --------------------------------------------------------------------------------
 
-    @property
+    @functools.cached_property
     def volume(self) -> float:
-        """Vessel volume, a³: ∫ π R_c(z)² dz over [0, L] (inf in free space)."""
+        """Vessel volume, a³: ∫ π R_c(z)² dz over [0, L] (inf in free space); a network's: the
+        union of its segments (:func:`planner.geometry.network.union_volume`); a mesh's: the
+        volume its surface encloses."""
         s = self.spec
         if self.kind == VesselKind.FREE:
             return math.inf
+        if self.is_network:
+            return self.network.volume
+        if self.is_mesh:
+            return self.mesh.volume
         if self.kind == VesselKind.STRAIGHT:
             return math.pi * s.radius**2 * s.length
         length, k2 = s.length, s.k2
@@ -121,18 +271,33 @@ class Vessel:
         return math.pi * (s.r0**2 * cos2 + 2 * s.r0 * s.r_avg * cos1 + s.r_avg**2 * length)
 
     def max_radius(self) -> float:
-        """Largest section radius over [0, L], a."""
+        """Largest section radius over [0, L], a (a network's: its largest segment radius;
+        a mesh's: its largest open end's radius, else half its box's smallest side)."""
         if self.kind == VesselKind.STRAIGHT:
             return self.spec.radius
         if self.kind == VesselKind.CURVED:
             z = np.linspace(0.0, self.spec.length, 4097)
             return float(self.section_radius(z).max())
+        if self.is_network:
+            f = self.network.fields
+            return float(max(f.seg_ra.max(), f.seg_rb.max()))
+        if self.is_mesh:
+            if self.mesh.ends:
+                return float(max(end.radius for end in self.mesh.ends))
+            lo, hi = self.bounds()
+            return float(0.5 * (hi - lo).min())
         return math.inf
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Axis-aligned bounding box (lo, hi), each shape (3,), a. Free space has none."""
         if self.is_free:
             raise ValueError("free space is unbounded")
+        if self.is_network:
+            lo, hi = self.network.bounds()
+            return lo + 0.0, hi + 0.0  # + 0.0: no -0.0 in printed boxes
+        if self.is_mesh:
+            box = self.mesh.bounds
+            return box[0].copy(), box[1].copy()
         z = np.linspace(0.0, self.spec.length, 4097)
         radius = self.section_radius(z)
         offset = self.axis_offset(z)
@@ -143,9 +308,47 @@ class Vessel:
         return lo, hi
 
     def kernel_params(self) -> VesselParams:
-        """The vessel as the compiled kernels read it (every length a float, in a)."""
+        """The vessel as the compiled kernels read it (every length a float, in a; built once):
+        a :class:`VesselParams`, or for a network a ``NetworkVesselParams`` (with its segments)
+        and for a mesh a ``MeshVesselParams`` (with its clearance field)."""
+        return self._kernel_params
+
+    @functools.cached_property
+    def _kernel_params(self):
         s = self.spec
-        return VesselParams(
-            KIND_CODES[s.kind], float(s.radius), float(s.length), float(s.k1), float(s.k2),
-            float(s.r0), float(s.r1), float(s.r_avg),
-        )
+        scalars = dict(radius=float(s.radius), length=float(s.length), k1=float(s.k1),
+                       k2=float(s.k2), r0=float(s.r0), r1=float(s.r1), r_avg=float(s.r_avg))
+        if self.is_network:
+            return NetworkVesselParams(kind=KIND_NETWORK, **scalars,
+                                       **self.network.fields._asdict())
+        if self.is_mesh:
+            return MeshVesselParams(kind=KIND_MESH, **scalars,
+                                    **self.clearance_field.kernel_fields())
+        return VesselParams(kind=KIND_CODES[s.kind], **scalars)
+
+
+def lumen_reason(vessel: Vessel, point) -> Optional[str]:
+    """Why a robot centre at ``point`` (3,) does not fit in a network or mesh vessel (outside
+    the lumen, beyond an open end, too close to the wall or an end), or None when it does
+    (cells aside)."""
+    p = np.asarray(point, dtype=float).reshape(1, 3)
+    if vessel.inside(p, ROBOT_CLEARANCE)[0]:
+        return None
+    if vessel.is_network:
+        return vessel.network.reason(p[0], ROBOT_CLEARANCE)
+    if not vessel.inside(p, 0.0)[0]:
+        return "outside the vessel (its mesh surface)"
+    return f"closer than {ROBOT_CLEARANCE:g} a (the robot radius) to the vessel wall"
+
+
+@njit(cache=True, parallel=True)
+def _inside_points(vessel, points, clearance, out):
+    for p in prange(points.shape[0]):
+        out[p] = kernels.inside_vessel(vessel, points[p, 0], points[p, 1], points[p, 2],
+                                       clearance)
+
+
+@njit(cache=True, parallel=True)
+def _deepest_points(vessel, points, e, depth):
+    for p in prange(points.shape[0]):
+        e[p], depth[p] = kernels.deepest_segment(vessel, points[p, 0], points[p, 1], points[p, 2])

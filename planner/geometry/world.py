@@ -12,7 +12,7 @@ from planner.geometry import kernels
 from planner.geometry.placement import place_cells
 from planner.geometry.rbc import ROBOT_CLEARANCE, Cells
 from planner.geometry.spatial import CellGrid
-from planner.geometry.vessel import Vessel
+from planner.geometry.vessel import Vessel, lumen_reason
 
 
 @dataclass(frozen=True)
@@ -76,8 +76,8 @@ class World:
         return self._args
 
     def __post_init__(self) -> None:
-        args = kernels.WorldArrays(
-            **self.vessel.kernel_params()._asdict(),
+        args = kernels.world_arrays(
+            self.vessel.kernel_params(),
             centers=np.ascontiguousarray(self.cells.centers, dtype=np.float64),
             axes=np.ascontiguousarray(self.cells.axes, dtype=np.float64),
             scales=np.ascontiguousarray(self.cells.scales, dtype=np.float64),
@@ -125,7 +125,11 @@ class World:
         if self.feasible(p)[0]:
             return None
         v = self.vessel
-        if not v.is_free:
+        if v.is_network or v.is_mesh:
+            reason = lumen_reason(v, p[0])
+            if reason is not None:
+                return reason
+        elif not v.is_free:
             z = float(p[0, 2])
             if z < 0 or z > v.length:
                 return f"outside the vessel (z must lie in [1, {v.length - 1:g}])"

@@ -3,7 +3,9 @@
 - ``none``: u = 0.
 - ``uniform``: a constant vector (the authors' only kind [impl]).
 - ``poiseuille``: ``u = U (1 - (d / R_c)²) t̂``, d the distance to the axis in the z-slice, R_c
-  the local section radius and t̂ the unit tangent of the axis; U is the centreline speed.
+  the local section radius and t̂ the unit tangent of the axis; U is the centreline speed. In
+  a network, the Hagen–Poiseuille flow of its segment graph (:mod:`planner.sim.network_flow`);
+  a mesh has no axis, so the scene reader refuses Poiseuille flow there.
 
 Speeds are in a/τ.
 """
@@ -15,9 +17,11 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from numba.extending import overload
 
 from planner.config import FLOW_KINDS, FlowKind, FlowSpec
-from planner.geometry.kernels import KIND_CURVED, section
+from planner.geometry.kernels import KIND_CURVED, section, struct_family
+from planner.sim.network_flow import network_poiseuille
 
 #: The kernels' integer code of each flow kind: its position in :data:`FLOW_KINDS`.
 FLOW_CODES = {kind: code for code, kind in enumerate(FLOW_KINDS)}
@@ -43,13 +47,26 @@ def flow_params(spec: FlowSpec) -> FlowParams:
     return FlowParams(FLOW_CODES[spec.kind], ux, uy, uz, float(spec.max_speed))
 
 
-@njit(cache=True, inline="always")
-def flow_at(flow, vessel, x, y, z):
-    """Flow velocity (ux, uy, uz) at one point; ``vessel`` is any struct with the fields of
-    :class:`~planner.geometry.kernels.VesselParams` (a ``WorldArrays``)."""
-    if flow.kind == FLOW_UNIFORM:
-        return flow.ux, flow.uy, flow.uz
-    if flow.kind == FLOW_POISEUILLE:
+def poiseuille_at(max_speed, vessel, x, y, z):
+    """Poiseuille velocity (ux, uy, uz) at one point, a/τ, for ``max_speed`` on the (inlet's)
+    centreline: compiled code only, chosen per vessel family (a network's Hagen–Poiseuille
+    split, the z-slice profile of a straight or curved vessel; none in a mesh)."""
+    raise TypeError("poiseuille_at runs in compiled code")
+
+
+@overload(poiseuille_at)
+def _poiseuille_family(max_speed, vessel, x, y, z):
+    family = struct_family(vessel)
+    if family == "network":
+        def network(max_speed, vessel, x, y, z):
+            return network_poiseuille(max_speed, vessel, x, y, z)
+        return network
+    if family == "mesh":  # refused when the scene is read: no axis is defined in a mesh
+        def mesh(max_speed, vessel, x, y, z):
+            return 0.0, 0.0, 0.0
+        return mesh
+
+    def axis(max_speed, vessel, x, y, z):
         yc, radius = section(vessel, z)
         dy = y - yc
         shape = 1.0 - (x * x + dy * dy) / (radius * radius)
@@ -60,8 +77,19 @@ def flow_at(flow, vessel, x, y, z):
             ty = -vessel.r1 * vessel.k1 * math.sin(vessel.k1 * z)
         else:
             ty = 0.0
-        scale = flow.max_speed * shape / math.sqrt(1.0 + ty * ty)
+        scale = max_speed * shape / math.sqrt(1.0 + ty * ty)
         return 0.0, ty * scale, scale
+    return axis
+
+
+@njit(cache=True, inline="always")
+def flow_at(flow, vessel, x, y, z):
+    """Flow velocity (ux, uy, uz) at one point; ``vessel`` is any struct with a vessel
+    family's fields (a ``WorldArrays``)."""
+    if flow.kind == FLOW_UNIFORM:
+        return flow.ux, flow.uy, flow.uz
+    if flow.kind == FLOW_POISEUILLE:
+        return poiseuille_at(flow.max_speed, vessel, x, y, z)
     return 0.0, 0.0, 0.0
 
 
