@@ -86,7 +86,7 @@ def test_survey_and_pairs_sweeps_on_processes_give_the_serial_json():
     (["survey", "--vessel", "data/train-r12-f10.yaml", "--seeds", "2", "--backend", "dask"],
      "--backend: expected one of serial, process, ray"),
     (["shortest-path", "--vessel", "data/train-r12-f10.yaml", "--backend", "process"],
-     "a single query takes --backend scipy or networkx"),
+     "a single query takes --backend grid or scipy or networkx"),
     (["shortest-path", "--vessel", "data/train-r12-f10.yaml", "--pairs", "3",
       "--executor", "mpi"], "--executor: expected one of serial, process, ray"),
 ])

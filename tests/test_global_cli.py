@@ -40,7 +40,7 @@ def test_json_contract(scene):
     for key in ("length", "lattice_length", "nodes", "edges", "backend", "build_seconds",
                 "query_seconds"):
         assert key in r
-    assert r["backend"] == "scipy" and r["nodes"] > 0 and r["edges"] > 0
+    assert r["backend"] == "grid" and r["nodes"] > 0 and r["edges"] > 0
     assert 58.0 <= r["length"] < r["lattice_length"]
     assert r["start"] == [0.0, 0.0, 1.0] and r["target"] == [0.0, 0.0, 59.0]
 
@@ -63,7 +63,7 @@ def test_benchmark_runs_every_backend_on_the_same_lattice(scene):
     assert res.exit_code == 0, res.stderr
     r = json.loads(res.stdout)
     names = [b["backend"] for b in r["backends"]]
-    assert names == ["scipy", "networkx"]
+    assert names == ["grid", "scipy", "networkx"]
     for b in r["backends"]:
         for key in ("backend", "lattice_length", "build_seconds", "query_seconds",
                     "peak_memory_mb"):
@@ -78,6 +78,18 @@ def test_benchmark_runs_every_backend_on_the_same_lattice(scene):
         assert b["path_nodes"] >= 2
     lengths = [b["lattice_length"] for b in r["backends"]]
     assert r["length_spread"] == max(lengths) - min(lengths) <= 1e-9 * max(lengths)
+
+
+def test_every_backend_gives_the_same_result_bit_for_bit(scene):
+    """grid (the default) repeats scipy's search: same lattice path, so the same smoothed
+    path and length, to the last bit; networkx (the reference) the same lattice length."""
+    path = scene(CROWDED)
+    results = {b: json.loads(run("--vessel", path, "--backend", b, "--json").stdout)
+               for b in ("grid", "scipy", "networkx")}
+    for key in ("length", "lattice_length", "nodes", "edges", "path_points"):
+        assert results["grid"][key] == results["scipy"][key]
+    assert results["networkx"]["lattice_length"] == pytest.approx(
+        results["grid"]["lattice_length"], rel=1e-12)
 
 
 def _fake_measure(lengths: dict):

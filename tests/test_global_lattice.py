@@ -116,3 +116,130 @@ def test_free_space_box_puts_the_start_on_a_node():
     assert isinstance(lat, Lattice)
     ids, dist = lat.candidates([0.25, -3.1, 2.0], 1e-9)
     assert ids.size == 1 and dist[0] < 1e-9
+
+
+# --- the block-sparse grid -----------------------------------------------------------------
+
+
+def reference_csr(mask: np.ndarray, spacing: float, upper: bool):
+    """The adjacency of a dense mask by the index arithmetic of the dense build (the lattice's
+    construction before the block-sparse grid): the reference for exact comparisons."""
+    import itertools
+
+    import scipy.sparse as sp
+
+    padded = tuple(n + 2 for n in mask.shape)
+    grid = np.full(padded, -1, dtype=np.int64)
+    nodes = int(mask.sum())
+    grid[1:-1, 1:-1, 1:-1][mask] = np.arange(nodes)
+    where = np.flatnonzero(grid.ravel() >= 0)
+    offsets = np.array([o for o in itertools.product((-1, 0, 1), repeat=3) if o != (0, 0, 0)])
+    jumps = offsets @ np.array([padded[1] * padded[2], padded[2], 1])
+    lengths = spacing * np.sqrt((offsets**2).sum(axis=1))
+    keep = jumps > 0 if upper else np.ones(26, dtype=bool)
+    order = np.argsort(jumps[keep])
+    jumps, lengths = jumps[keep][order], lengths[keep][order]
+    nb = grid.ravel()[where[:, None] + jumps[None, :]]
+    valid = nb >= 0
+    indptr = np.concatenate([[0], np.cumsum(valid.sum(axis=1))])
+    return sp.csr_matrix((np.broadcast_to(lengths, nb.shape)[valid], nb[valid], indptr),
+                         shape=(nodes, nodes))
+
+
+SCENES = [
+    {"vessel": {"kind": "straight", "radius": 9, "length": 36},
+     "rbc": {"volume_fraction": 0.1, "seed": 4}},
+    {"vessel": {"kind": "curved", "length": 60, "k1": 0.05, "k2": 0.02, "r0": 10, "r1": 15,
+                "r_avg": 25}},
+    {"vessel": {"kind": "straight", "radius": 5.5, "length": 23}},
+]
+
+
+@pytest.mark.parametrize("scene", SCENES)
+@pytest.mark.parametrize("spacing", [1.0, 0.7])
+def test_block_sparse_lattice_numbers_and_joins_nodes_exactly_as_the_dense_grid(scene, spacing):
+    world = World.from_scene(parse_scene(scene))
+    for upper in (True, False):
+        lat = build_lattice(world, spacing, upper=upper)
+        mask = world.feasible_grid(lat.lo, spacing, lat.shape)  # the dense mask
+        assert np.array_equal(lat.flat, np.flatnonzero(mask.ravel()))
+        expected_index = np.full(mask.shape, -1, dtype=np.int32)
+        expected_index[mask] = np.arange(lat.nodes)
+        assert np.array_equal(lat.index, expected_index)
+        ref = reference_csr(mask, spacing, upper)
+        got = lat.graph
+        assert np.array_equal(got.indptr, ref.indptr)
+        assert np.array_equal(got.indices, ref.indices)
+        assert np.array_equal(got.data, ref.data)  # bit for bit
+        assert lat.edges == (ref.nnz if upper else ref.nnz // 2)
+    # The edge count comes from the grid without building the graph.
+    fresh = build_lattice(world, spacing)
+    assert fresh.edges == lat.edges and "graph" not in fresh.__dict__
+
+
+def test_lookup_matches_the_dense_index_everywhere_and_is_minus_one_outside():
+    world = World.from_scene(parse_scene(SCENES[0]))
+    lat = build_lattice(world, 1.0)
+    grid = np.stack(np.meshgrid(*[np.arange(-2, n + 2) for n in lat.shape], indexing="ij"), -1)
+    got = lat.lookup(grid)
+    inside = np.all((grid >= 0) & (grid < np.asarray(lat.shape)), axis=-1)
+    assert np.all(got[~inside] == -1)
+    assert np.array_equal(got[inside].reshape(lat.shape), lat.index)
+
+
+class _PartVessel:
+    """A straight vessel that declares only some boxes as its parts."""
+
+    def __init__(self, vessel, boxes):
+        self._vessel, self._boxes = vessel, np.asarray(boxes, dtype=float)
+
+    def __getattr__(self, name):
+        return getattr(self._vessel, name)
+
+    def part_boxes(self):
+        return self._boxes
+
+
+class _PartWorld:
+    def __init__(self, world, boxes):
+        self._world, self.vessel = world, _PartVessel(world.vessel, boxes)
+
+    def kernel_args(self):
+        return self._world.kernel_args()
+
+
+def test_only_blocks_meeting_a_part_box_are_evaluated_and_stored():
+    world = World.from_scene(parse_scene({"vessel": {"kind": "straight", "radius": 6,
+                                                     "length": 200}}))
+    # Two separate parts of the lumen: the feasible points in them, nothing between.
+    boxes = [[[-6, -6, 0], [6, 6, 30]], [[-6, -6, 150], [6, 6, 200]]]
+    lat = build_lattice(_PartWorld(world, boxes), 1.0)
+    full = build_lattice(world, 1.0)
+    pos = full.positions(np.arange(full.nodes))
+    near = (pos[:, 2] <= 30 + 8) | (pos[:, 2] >= 150 - 8)  # boxes widen to whole blocks
+    got = lat.positions(np.arange(lat.nodes))
+    assert {tuple(p) for p in got} <= {tuple(p) for p in pos[near]}
+    assert {tuple(p) for p in pos[(pos[:, 2] <= 30) | (pos[:, 2] >= 150)]} <= {
+        tuple(p) for p in got}
+    assert lat.blocks.coords.shape[0] < full.blocks.coords.shape[0] / 2
+    # Node ids stay in C order of the grid index.
+    assert np.all(np.diff(lat.flat) > 0)
+
+
+def test_dense_index_of_a_huge_grid_is_refused(monkeypatch):
+    import planner.global_planner.lattice as lattice_module
+
+    lat = build_lattice(free_world(), 1.0, box=(np.zeros(3), (4, 4, 4)))
+    monkeypatch.setattr(lattice_module, "DENSE_INDEX_MAX_POINTS", 63)
+    with pytest.raises(PlanningError, match="dense index .* use Lattice.lookup"):
+        lat.index
+
+
+def test_lazy_graph_is_refused_beyond_its_memory_budget():
+    world = World.from_scene(parse_scene(SCENES[2]))
+    lat = build_lattice(world, 1.0, memory_budget=10**9)
+    small = Lattice(lat.lo, lat.spacing, lat.shape, lat.flat, lat.blocks, lat.directed,
+                    memory_budget=1000)
+    with pytest.raises(PlanningError, match="lattice graph .* would need"):
+        small.graph
+    assert lat.graph.nnz > 0

@@ -41,7 +41,7 @@ def test_plan_fields_and_summary():
     for key in ("length", "lattice_length", "nodes", "edges", "backend", "build_seconds",
                 "query_seconds"):
         assert key in s
-    assert s["backend"] == "scipy"
+    assert s["backend"] == "grid"
     assert np.allclose(plan.lattice.positions(plan.start_node), plan.lattice_path[0])
     assert np.allclose(plan.lattice.positions(plan.target_node), plan.lattice_path[-1])
 

@@ -25,10 +25,13 @@ def shortest_path(
                                   "are the feasible robot centres of a grid of spacing h over "
                                   "the vessel's bounding box (free space: the box around start "
                                   "and target plus 10 a); memory grows as 1/h³."),
-    backend: str = typer.Option("scipy", "--backend", help="Dijkstra backend: scipy (csgraph, "
-                                "default) or networkx (the slow reference, ~372 B per edge). "
-                                "With --pairs, serial, process or ray pick the executor "
-                                "instead (as on evaluate and survey; Dijkstra stays scipy)."),
+    backend: str = typer.Option("grid", "--backend", help="Dijkstra backend: grid (default: "
+                                "compiled, neighbours found on the fly in the block-sparse "
+                                "grid, no graph stored; same paths as scipy, bit for bit), "
+                                "scipy (csgraph on a CSR graph built for it) or networkx (the "
+                                "slow reference, ~372 B per edge). With --pairs, serial, "
+                                "process or ray pick the executor instead (as on evaluate and "
+                                "survey; Dijkstra stays grid)."),
     executor: Optional[str] = typer.Option(None, "--executor", help="--pairs: " + EXECUTOR_HELP
                                            + " Default serial; each worker rebuilds the "
                                            "lattice and plans a share of the pairs."),
@@ -61,7 +64,7 @@ def shortest_path(
     """
     from planner.evaluation.executors import BACKENDS as EXECUTORS
     from planner.global_planner.planner import GlobalPlanner
-    from planner.global_planner.shortest_path import BACKENDS
+    from planner.global_planner.shortest_path import BACKENDS, DEFAULT_BACKEND
 
     if not np.isfinite(spacing) or spacing <= 0:
         fail(f"--spacing: must be a number > 0 a (got {spacing:g})")
@@ -71,7 +74,7 @@ def shortest_path(
                  f"query takes --backend {' or '.join(BACKENDS)}")
         if executor is not None and executor != backend:
             fail(f"--backend {backend} and --executor {executor}: give the executor once")
-        executor, backend = backend, "scipy"
+        executor, backend = backend, DEFAULT_BACKEND
     if backend not in BACKENDS:
         fail(f"--backend: expected one of {', '.join(BACKENDS + EXECUTORS)} (got {backend!r})")
     check_executor(executor, workers, "--executor")

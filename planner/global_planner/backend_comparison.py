@@ -2,13 +2,14 @@
 (what ``microbot shortest-path --benchmark`` reports).
 
 :func:`compare_backends` measures each backend in a fresh Python subprocess on exactly the
-same lattice (the parent's feasibility mask, passed in a temporary ``.npz``), one after the
-other, so that neither inherits the other's heap. Each child (:func:`measure_here`)
+same lattice (the parent's feasibility, block by block, passed in a temporary ``.npz``), one
+after the other, so that neither inherits the other's heap. Each child (:func:`measure_here`)
 
-1. loads the mask, then resets the kernel's peak-RSS counter (:mod:`planner.util.peak_memory`)
+1. loads the blocks, then resets the kernel's peak-RSS counter (:mod:`planner.util.peak_memory`)
    and notes its RSS;
-2. builds its graph (scipy: the CSR matrix; networkx: the CSR's edges into a ``networkx.Graph``)
-   — ``build_seconds``;
+2. numbers the nodes (the block-sparse grid), then builds its graph (grid: none, the search
+   finds neighbours on the fly; scipy: the CSR matrix; networkx: the CSR's edges into a
+   ``networkx.Graph``) — ``build_seconds``;
 3. runs one Dijkstra from the start node to every node with predecessors and extracts the path
    to the target — ``query_seconds``;
 4. reports ``peak_memory_mb`` = VmHWM − the RSS noted in 1 (MiB): the memory the graph and the
@@ -54,9 +55,11 @@ def measure_here(npz_path: str, backend: str, memory_budget: Optional[int],
     Parameters
     ----------
     npz_path : str
-        Written by :func:`compare_backends`: ``mask`` (bool, shape (nx, ny, nz)), ``lo``
-        (shape (3,), a), ``spacing`` (a), ``source`` and ``target`` (node indices).
-    backend : {'scipy', 'networkx'}
+        Written by :func:`compare_backends`: ``shape`` (3 ints), ``coords`` (S, 3) block
+        coordinates and ``mask`` (bool, (S, B, B, B)) of the feasible points
+        (:func:`planner.global_planner.lattice.lattice_from_blocks`), ``lo`` (shape (3,), a),
+        ``spacing`` (a), ``source`` and ``target`` (node indices).
+    backend : {'grid', 'scipy', 'networkx'}
     memory_budget : int or None
         Bytes networkx may take before it refuses.
     full_storage : bool
@@ -69,26 +72,36 @@ def measure_here(npz_path: str, backend: str, memory_budget: Optional[int],
         ``backend, lattice_length, build_seconds, query_seconds, peak_memory_mb, nodes, edges,
         path_nodes, memory_method`` (``'VmHWM'`` or ``'ru_maxrss'``).
     """
-    from planner.global_planner.lattice import assemble_lattice
-    from planner.global_planner.shortest_path import (distance_field, networkx_graph,
-                                                      walk_predecessors)
+    from planner.global_planner.lattice import assemble_lattice, lattice_from_blocks
+    from planner.global_planner.shortest_path import distance_field, networkx_graph
 
-    # Imports are not the backends' work: load them before any timer starts.
+    # Imports and loading compiled code from numba's cache are not the backends' work: do
+    # both on a tiny lattice before any timer starts.
     import networkx  # noqa: F401
     import scipy.sparse.csgraph  # noqa: F401
 
-    walk_predecessors(np.array([-1], dtype=np.int32), 0)  # loads the compiled path walk from numba's cache
+    tiny = assemble_lattice(np.ones((2, 2, 2), dtype=bool), np.zeros(3), 1.0,
+                            upper=not full_storage)
+    distance_field(tiny, 0, "grid").path_from_source(7)
+    distance_field(tiny, 0, "scipy")
+    del tiny
 
     data = np.load(npz_path)
-    mask, lo, spacing = data["mask"], data["lo"], float(data["spacing"])
+    coords, mask = data["coords"], data["mask"]
+    shape, lo, spacing = tuple(int(n) for n in data["shape"]), data["lo"], float(data["spacing"])
     source, target = int(data["source"]), int(data["target"])
+    del data
     reset = reset_peak()
     base_kib = status_kib("VmRSS") or 0
 
     t0 = time.perf_counter()
-    lattice = assemble_lattice(mask, lo, spacing, upper=not full_storage)
-    del mask, data
-    graph = networkx_graph(lattice, memory_budget) if backend == "networkx" else None
+    lattice = lattice_from_blocks(shape, lo, spacing, coords, mask, upper=not full_storage)
+    del mask, coords
+    graph = None
+    if backend == "networkx":
+        graph = networkx_graph(lattice, memory_budget)
+    elif backend == "scipy":
+        lattice.graph  # noqa: B018 - builds the CSR matrix
     build = time.perf_counter() - t0
 
     t1 = time.perf_counter()
@@ -130,7 +143,8 @@ def measure_backend(npz_path: str, backend: str, memory_budget: Optional[int] = 
     return result
 
 
-def compare_backends(planner, start, target, backends: Sequence[str] = ("scipy", "networkx"),
+def compare_backends(planner, start, target,
+                     backends: Sequence[str] = ("grid", "scipy", "networkx"),
                      memory_budget: Optional[int] = None,
                      measure: Callable[[str, str, Optional[int]], dict] = measure_backend) -> dict:
     """Run every backend on the planner's lattice between the snapped start and target.
@@ -142,7 +156,8 @@ def compare_backends(planner, start, target, backends: Sequence[str] = ("scipy",
     start, target : array_like, shape (3,)
         a.
     backends : sequence of str
-        Names handed to ``measure``; :func:`measure_backend` knows 'scipy' and 'networkx'.
+        Names handed to ``measure``; :func:`measure_backend` knows 'grid', 'scipy' and
+        'networkx'.
     memory_budget : int, optional
         Bytes a backend may take (networkx refuses beyond it); default 80 % of MemAvailable.
     measure : callable
@@ -171,7 +186,10 @@ def compare_backends(planner, start, target, backends: Sequence[str] = ("scipy",
     results = []
     with tempfile.TemporaryDirectory(prefix="microbot-bench-") as tmp:
         npz = os.path.join(tmp, "lattice.npz")
-        np.savez(npz, mask=lattice.index >= 0, lo=lattice.lo, spacing=lattice.spacing,
+        b = lattice.blocks
+        inner = slice(1, -1)
+        np.savez(npz, coords=b.coords, mask=b.ids[:, inner, inner, inner] >= 0,
+                 shape=np.asarray(lattice.shape), lo=lattice.lo, spacing=lattice.spacing,
                  source=s_snap.node, target=t_snap.node)
         for backend in backends:
             results.append(measure(npz, backend, memory_budget))

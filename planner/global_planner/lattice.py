@@ -1,60 +1,73 @@
-"""The 26-neighbour lattice of docs/method.md §6: the feasible robot centres as a CSR graph.
+"""The 26-neighbour lattice of docs/method.md §6: the feasible robot centres on a grid.
 
 Grid node ``(i, j, k)`` sits at ``lo + h (i, j, k)`` (h the spacing, default 1 a). Over a
 vessel the grid covers the vessel's bounding box; in free space it covers the box around the
 start and the target plus a margin (default 10 a). The nodes are the grid points that are
-feasible robot centres (``World.feasible_grid``), numbered in C order of their grid index;
-edges join each node to its 26 neighbours with the Euclidean length (h, h√2, h√3) as weight.
+feasible robot centres (``planner.geometry.kernels.feasible``), numbered in C order of their
+grid index; edges join each node to its 26 neighbours with the Euclidean length (h, h√2, h√3)
+as weight.
 
-Storage: a ``scipy.sparse.csr_matrix`` with int32 indices and float64 weights (csgraph works
-in float64 and would copy anything else on every call). By default only the upper triangle
-(column > row) of the symmetric adjacency is kept and searched with ``directed=False``;
-``upper=False`` stores both directions for ``directed=True`` searches. Measured on the
-Fig. 4I vessel (727 k nodes, 8.5 M edges; benchmarks/README.md): the upper triangle builds in
-0.17 s against 0.96 s and peaks at 225 against 321 MiB (build + one query), but csgraph
-transposes it on every undirected call, so each query takes ~0.29 s against ~0.23 s. One or
-two queries per lattice (the CLI, the hierarchical loop) favour the upper triangle; thousands
-(the survey) may pass ``upper=False``. Because the nodes are numbered in grid order and the
-neighbour offsets are sorted, each row's columns come out sorted without any sort: the build
-is pure index arithmetic.
+Storage is implicit: a block-sparse occupancy grid (:mod:`planner.global_planner.sparse_grid`)
+over the blocks that meet the vessel's part boxes, so a branching tree whose bounding box is
+mostly empty never costs a dense per-grid-point array, and the edges are never stored for the
+default ``grid`` Dijkstra, which finds the neighbours on the fly. Callers that need an explicit
+graph get it lazily, built once on first use:
+
+* :attr:`Lattice.graph`: a ``scipy.sparse.csr_matrix`` with int32 indices and float64 weights
+  (csgraph works in float64 and would copy anything else on every call). By default only the
+  upper triangle (column > row) is kept, searched with ``directed=False``; ``upper=False``
+  stores both directions for ``directed=True`` searches. Measured on the Fig. 4I vessel (727 k
+  nodes, 8.5 M edges; benchmarks/README.md): the upper triangle builds faster and peaks lower,
+  but csgraph transposes it on every undirected call; thousands of queries (the survey) may
+  pass ``upper=False``. Nodes are numbered in grid order and the neighbour offsets are sorted,
+  so each row's columns come out sorted without any sort.
+* :attr:`Lattice.index`: the dense node-id grid, only for grids of at most
+  :data:`DENSE_INDEX_MAX_POINTS` points (:meth:`Lattice.lookup` works at any size).
 
 Before allocating, the build estimates its memory and raises :class:`PlanningError` when it
 would not fit in the memory available (``MemAvailable`` of ``/proc/meminfo``) or in an explicit
-``memory_budget``. Lengths are in a.
+``memory_budget``; so does the lazy graph. Lengths are in a.
 """
 
 from __future__ import annotations
 
-import itertools
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
-import scipy.sparse as sp
 
 from planner.errors import PlanningError
+from planner.geometry.kernels import threads_for
+from planner.global_planner import sparse_grid
+from planner.global_planner.grid_dijkstra import SEARCH_BYTES_PER_NODE
+from planner.global_planner.sparse_grid import BLOCK_POINTS, BlockGrid, neighbour_offsets
 
-#: Bytes per grid point while building (feasibility mask, node-index grid, padded copy).
-BYTES_PER_GRID_POINT = 7
-#: Bytes per node: grid index (8), neighbour table + validity while building (13 × 5, or
-#: 26 × 5 with ``upper=False``), row pointer (4), distance/predecessor arrays of a query and of
-#: the guide's (24), bookkeeping.
-BYTES_PER_NODE = 180
-#: Bytes per undirected edge: CSR index + weight (12) and either the transpose csgraph makes
-#: for an undirected query or the stored second direction (12), the clearance-weighted guide
-#: costs (8 or 16).
+__all__ = ["Lattice", "build_lattice", "assemble_lattice", "lattice_box", "neighbour_offsets",
+           "estimate_memory", "check_memory", "available_memory"]
+
+#: Bytes per candidate grid point (the points of the blocks that meet a part box) while
+#: building: feasibility mask (1), its compacted copy (1), padded node ids (4 × 10³ / 8³).
+BYTES_PER_GRID_POINT = 10
+#: Bytes per node: C-order grid index and cell (8 + 8), the searches of one query and of the
+#: guide (2 × :data:`~planner.global_planner.grid_dijkstra.SEARCH_BYTES_PER_NODE`, of which
+#: the distances and predecessors stay), bookkeeping.
+BYTES_PER_NODE = 16 + 2 * SEARCH_BYTES_PER_NODE + 8
+#: Bytes per undirected edge of an explicit CSR graph (:attr:`Lattice.graph`): index + weight
+#: (12) and either the transpose csgraph makes for an undirected query or the stored second
+#: direction (12), the clearance-weighted guide costs (8 or 16).
 BYTES_PER_EDGE = 40
+#: Bytes per node of the CSR graph beyond its edges: row pointer (4), the build's per-row
+#: neighbour counts (8).
+CSR_BYTES_PER_NODE = 12
 #: Fraction of MemAvailable the lattice may take: the rest is the robot's, the OS's, ...
 MEMORY_HEADROOM = 0.8
+#: Largest grid whose dense node-id array (4 bytes per point) :attr:`Lattice.index` makes.
+DENSE_INDEX_MAX_POINTS = 2**27
 
 #: Largest node index a CSR with int32 indices can hold.
 _INT32_MAX = 2**31 - 1
-
-
-def neighbour_offsets() -> np.ndarray:
-    """The 26 neighbour offsets (di, dj, dk), shape (26, 3), int, in C order."""
-    return np.array([o for o in itertools.product((-1, 0, 1), repeat=3) if o != (0, 0, 0)])
 
 
 def available_memory() -> int:
@@ -70,7 +83,8 @@ def available_memory() -> int:
 
 
 def estimate_memory(grid_points: int, nodes: int, edges: int) -> int:
-    """Bytes a lattice build plus one query needs (see the ``BYTES_PER_*`` constants)."""
+    """Bytes a lattice build plus one query needs (see the ``BYTES_PER_*`` constants):
+    ``grid_points`` candidate points, ``nodes`` nodes and ``edges`` explicitly stored edges."""
     return (BYTES_PER_GRID_POINT * int(grid_points) + BYTES_PER_NODE * int(nodes)
             + BYTES_PER_EDGE * int(edges))
 
@@ -106,22 +120,23 @@ class Lattice:
         Grid points along x, y, z.
     flat : ndarray of int64, shape (N,)
         C-order grid index of each node (ascending).
-    index : ndarray of int32, shape ``shape``
-        Node id of each grid point, -1 where the point is not feasible.
-    graph : scipy.sparse.csr_matrix, shape (N, N)
-        Adjacency, weights = edge lengths in a (float64, int32 indices): symmetric, or only its
-        upper triangle when ``directed`` is False.
+    blocks : BlockGrid
+        The node ids, block by block.
     directed : bool
-        Whether ``graph`` holds both directions (search with csgraph's ``directed=True``).
+        Whether :attr:`graph` holds both directions (search with csgraph's ``directed=True``);
+        also the order in which the ``grid`` search relaxes neighbours (scipy's, see
+        :mod:`planner.global_planner.grid_dijkstra`).
+    memory_budget : int or None
+        Bytes the lazy :attr:`graph` may take (default 80 % of MemAvailable).
     """
 
     lo: np.ndarray
     spacing: float
     shape: tuple
     flat: np.ndarray = field(repr=False)
-    index: np.ndarray = field(repr=False)
-    graph: sp.csr_matrix = field(repr=False)
+    blocks: BlockGrid = field(repr=False)
     directed: bool = True
+    memory_budget: Optional[int] = None
 
     @property
     def nodes(self) -> int:
@@ -129,16 +144,97 @@ class Lattice:
         return int(self.flat.shape[0])
 
     @property
+    def grid_points(self) -> int:
+        """Points of the whole grid (most of them never stored)."""
+        return int(math.prod(self.shape))
+
+    @functools.cached_property
     def edges(self) -> int:
-        """Number of undirected edges."""
-        return int(self.graph.nnz // 2 if self.directed else self.graph.nnz)
+        """Number of undirected edges (counted on the grid; no graph is built)."""
+        if "graph" in self.__dict__:
+            g = self.graph
+            return int(g.nnz // 2 if self.directed else g.nnz)
+        counts = np.empty(self.nodes, dtype=np.int64)
+        self._neighbour_counts(sparse_grid.upper_offsets(), counts)
+        return int(counts.sum())
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the lattice arrays."""
-        g = self.graph
-        return int(self.flat.nbytes + self.index.nbytes + g.data.nbytes + g.indices.nbytes
-                   + g.indptr.nbytes)
+        """Bytes held by the lattice arrays (the lazy graph and index once built)."""
+        total = self.flat.nbytes + self.blocks.nbytes
+        if "graph" in self.__dict__:
+            g = self.graph
+            total += g.data.nbytes + g.indices.nbytes + g.indptr.nbytes
+        if "index" in self.__dict__:
+            total += self.index.nbytes
+        return int(total)
+
+    def _neighbour_counts(self, offsets: np.ndarray, out: np.ndarray) -> None:
+        b = self.blocks
+        with threads_for(self.nodes):
+            sparse_grid.neighbour_counts(b.cells, b.ids.reshape(-1), b.jumps(offsets), out)
+
+    @functools.cached_property
+    def graph(self):
+        """Adjacency as ``scipy.sparse.csr_matrix`` (N, N), weights = edge lengths in a
+        (float64, int32 indices): symmetric, or its upper triangle when ``directed`` is False.
+        Built on first use, after a memory check.
+
+        Raises
+        ------
+        PlanningError
+            When it would not fit in memory or in int32 indices.
+        """
+        import scipy.sparse as sp
+
+        n = self.nodes
+        hint = f"use a coarser --spacing (now {self.spacing:g} a)"
+        if 26 * n > _INT32_MAX:
+            raise PlanningError(f"lattice of ~{n:,} nodes is too large for int32 indices; "
+                                f"{hint}")
+        guess = 13 * n
+        check_memory("lattice graph", n, guess, BYTES_PER_EDGE * guess + CSR_BYTES_PER_NODE * n,
+                     self.memory_budget, hint)
+        offsets = (sparse_grid.neighbour_offsets() if self.directed
+                   else sparse_grid.upper_offsets())
+        counts = np.empty(n, dtype=np.int64)
+        self._neighbour_counts(offsets, counts)
+        indptr = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum(counts, out=indptr[1:])
+        del counts
+        nnz = int(indptr[-1])
+        indices = np.empty(nnz, dtype=np.int32)
+        data = np.empty(nnz, dtype=np.float64)
+        b = self.blocks
+        with threads_for(n):
+            sparse_grid.fill_csr(b.cells, b.ids.reshape(-1), b.jumps(offsets),
+                                 sparse_grid.offset_lengths(offsets, self.spacing), indptr,
+                                 indices, data)
+        graph = sp.csr_matrix((data, indices, indptr), shape=(n, n))
+        graph.has_sorted_indices = True
+        return graph
+
+    @functools.cached_property
+    def index(self) -> np.ndarray:
+        """Node id of each grid point, int32 of ``shape``, -1 where not feasible (built on
+        first use; only for grids of at most :data:`DENSE_INDEX_MAX_POINTS` points).
+
+        Raises
+        ------
+        PlanningError
+            For a larger grid: use :meth:`lookup`.
+        """
+        if self.grid_points > DENSE_INDEX_MAX_POINTS:
+            raise PlanningError(
+                f"a dense index of the {self.shape[0]}×{self.shape[1]}×{self.shape[2]} "
+                f"lattice grid would take {4 * self.grid_points / 1e9:.2f} GB; "
+                "use Lattice.lookup")
+        return self.blocks.dense()
+
+    def lookup(self, ijk) -> np.ndarray:
+        """Node ids of grid indices ``ijk`` (..., 3), -1 outside the grid or where no node;
+        shape ``ijk.shape[:-1]``, int64."""
+        return self.blocks.lookup(ijk)
 
     def grid_indices(self, nodes) -> np.ndarray:
         """Grid indices (i, j, k) of nodes, shape (..., 3), int64."""
@@ -173,7 +269,7 @@ class Lattice:
         ijk = centre + cube
         inside = np.all((ijk >= 0) & (ijk < np.asarray(self.shape)), axis=1)
         ijk = ijk[inside]
-        ids = self.index[ijk[:, 0], ijk[:, 1], ijk[:, 2]].astype(np.int64)
+        ids = self.lookup(ijk)
         keep = ids >= 0
         ids, ijk = ids[keep], ijk[keep]
         dist = np.linalg.norm(self.lo + self.spacing * ijk - p, axis=1)
@@ -214,6 +310,27 @@ def lattice_box(world, spacing: float, endpoints=None, margin: float = 10.0):
     return np.asarray(lo, dtype=float), shape
 
 
+def part_boxes(world, lo: np.ndarray, spacing: float, shape, whole: bool) -> np.ndarray:
+    """Boxes (K, 2, 3), a, that hold every feasible point: the vessel's part boxes
+    (``Vessel.part_boxes()``, or its bounding box), or the whole grid when ``whole``."""
+    if whole or world.vessel.is_free:
+        hi = lo + spacing * (np.asarray(shape) - 1)
+        return np.stack([lo, hi])[None]
+    parts = getattr(world.vessel, "part_boxes", None)
+    if parts is None:
+        return np.stack(world.vessel.bounds())[None]
+    return np.asarray(parts(), dtype=float).reshape(-1, 2, 3)
+
+
+def _box_points(boxes: np.ndarray, spacing: float, shape) -> int:
+    """Upper bound on the grid points of the blocks meeting ``boxes`` (no allocation)."""
+    total = 0
+    for box in boxes:
+        n = np.ceil((box[1] - box[0]) / spacing) + 3 + 2 * sparse_grid.BLOCK
+        total += int(np.prod(np.minimum(n, np.asarray(shape) + sparse_grid.BLOCK)))
+    return min(total, int(math.prod(sparse_grid.block_shape_of(shape))) * BLOCK_POINTS)
+
+
 def build_lattice(world, spacing: float = 1.0, endpoints=None, margin: float = 10.0,
                   memory_budget: Optional[int] = None, box=None, upper: bool = True) -> Lattice:
     """Build the lattice of a world.
@@ -228,11 +345,11 @@ def build_lattice(world, spacing: float = 1.0, endpoints=None, margin: float = 1
     margin : float
         Free space: room around the endpoints, a.
     memory_budget : int, optional
-        Bytes the build may use; default 80 % of MemAvailable.
+        Bytes the build (and later the lazy graph) may use; default 80 % of MemAvailable.
     box : tuple (lo, shape), optional
         An explicit grid (origin (3,) in a, shape of 3 ints), overriding the automatic box.
     upper : bool
-        Store only the upper triangle (default; see the module docstring).
+        A lazy graph stores only the upper triangle (default; see the module docstring).
 
     Raises
     ------
@@ -245,64 +362,48 @@ def build_lattice(world, spacing: float = 1.0, endpoints=None, margin: float = 1
         if spacing <= 0 or not math.isfinite(spacing):
             raise PlanningError(f"spacing: must be a finite number > 0 a (got {spacing:g})")
         lo, shape = np.asarray(box[0], dtype=float), tuple(int(n) for n in box[1])
-    grid_points = int(np.prod(shape, dtype=np.int64))
+    spacing = float(spacing)
     hint = f"use a coarser --spacing (now {spacing:g} a)"
-    # First check, before the mask exists: the vessel volume bounds the node count.
-    if world.vessel.is_free:
-        nodes_guess = grid_points
-    else:
-        nodes_guess = min(grid_points, int(world.vessel.volume / spacing**3))
-    check_memory("lattice", nodes_guess, 13 * nodes_guess,
-                 estimate_memory(grid_points, nodes_guess, 13 * nodes_guess), memory_budget, hint)
+    boxes = part_boxes(world, lo, spacing, shape, whole=box is not None)
+    table = sparse_grid.block_table_bytes(shape)
 
-    mask = world.feasible_grid(lo, spacing, shape)
+    def check(points: int, nodes: int) -> None:
+        check_memory("lattice", nodes, 13 * nodes,
+                     estimate_memory(points, nodes, 0) + table, memory_budget, hint)
+
+    # First check, before anything is allocated: the part boxes bound the candidate points,
+    # the vessel volume the node count.
+    points = _box_points(boxes, spacing, shape)
+    volume = math.inf if world.vessel.is_free else world.vessel.volume
+    check(points, int(min(points, volume / spacing**3)))
+    coords = sparse_grid.candidate_blocks(lo, spacing, shape, boxes)
+    points = coords.shape[0] * BLOCK_POINTS
+    check(points, int(min(points, volume / spacing**3)))
+    with threads_for(points):
+        mask = sparse_grid.feasible_blocks(world.kernel_args(), lo, spacing,
+                                           np.asarray(shape, dtype=np.int64), coords)
     nodes = int(np.count_nonzero(mask))
     if nodes == 0:
         raise PlanningError(f"the lattice at spacing {spacing:g} a has no feasible node; "
                             "use a finer --spacing")
-    check_memory("lattice", nodes, 13 * nodes, estimate_memory(grid_points, nodes, 13 * nodes),
-                 memory_budget, hint)
-    if 26 * nodes > _INT32_MAX:
-        raise PlanningError(f"lattice of ~{nodes:,} nodes is too large for int32 indices; {hint}")
-    return assemble_lattice(mask, lo, float(spacing), upper)
+    check(points, nodes)
+    blocks, flat = sparse_grid.from_mask_blocks(shape, coords, mask)
+    return Lattice(lo, spacing, tuple(shape), flat, blocks, directed=not upper,
+                   memory_budget=memory_budget)
 
 
 def assemble_lattice(mask: np.ndarray, lo: np.ndarray, spacing: float,
                      upper: bool = True) -> Lattice:
-    """CSR adjacency from the feasibility mask, by index arithmetic on a padded grid."""
-    shape = mask.shape
-    padded = tuple(n + 2 for n in shape)
-    # A one-point pad of non-nodes lets every node look up all 26 neighbours without a bounds
-    # test: the pad reads as -1.
-    node_grid = np.full(padded, -1, dtype=np.int32)
-    inner = node_grid[1:-1, 1:-1, 1:-1]
-    nodes = int(np.count_nonzero(mask))
-    inner[mask] = np.arange(nodes, dtype=np.int32)
-    flat = np.flatnonzero(mask.ravel()).astype(np.int64)
-    index = np.ascontiguousarray(inner)
-    padded_flat = np.flatnonzero(node_grid.ravel() >= 0)
-    node_grid = node_grid.ravel()
+    """The lattice of a dense feasibility mask (bool, shape (nx, ny, nz)) at origin ``lo``."""
+    blocks, flat = sparse_grid.from_dense_mask(np.asarray(mask, dtype=np.bool_))
+    return Lattice(np.asarray(lo, dtype=float), float(spacing), tuple(mask.shape), flat,
+                   blocks, directed=not upper)
 
-    offsets = neighbour_offsets()
-    stride = np.array([padded[1] * padded[2], padded[2], 1])
-    jumps = offsets @ stride
-    lengths = spacing * np.sqrt((offsets**2).sum(axis=1))
-    # C-order jumps > 0 are exactly the neighbours with a larger node id.
-    keep = jumps > 0 if upper else np.ones(len(jumps), dtype=bool)
-    order = np.argsort(jumps[keep])
-    jumps, lengths = jumps[keep][order], lengths[keep][order]
 
-    neighbours = np.empty((nodes, jumps.size), dtype=np.int32)
-    for col, jump in enumerate(jumps):  # 26 (13) vectorised gathers, not a loop over nodes
-        np.take(node_grid, padded_flat + jump, out=neighbours[:, col])
-    del padded_flat, node_grid
-    valid = neighbours >= 0
-    indptr = np.zeros(nodes + 1, dtype=np.int32)
-    np.cumsum(np.count_nonzero(valid, axis=1), out=indptr[1:])
-    indices = neighbours[valid]
-    data = np.broadcast_to(lengths, neighbours.shape)[valid]
-    del neighbours, valid
-    graph = sp.csr_matrix((data, indices, indptr), shape=(nodes, nodes))
-    graph.has_sorted_indices = True
-    return Lattice(np.asarray(lo, dtype=float), spacing, tuple(shape), flat, index, graph,
-                   directed=not upper)
+def lattice_from_blocks(shape, lo, spacing: float, coords: np.ndarray, mask: np.ndarray,
+                        upper: bool = True) -> Lattice:
+    """The lattice of per-block feasibility ``mask`` (S, B, B, B) over block coordinates
+    ``coords`` (S, 3) in C order (what :func:`build_lattice` evaluates)."""
+    blocks, flat = sparse_grid.from_mask_blocks(shape, coords, mask)
+    return Lattice(np.asarray(lo, dtype=float), float(spacing), tuple(int(n) for n in shape),
+                   flat, blocks, directed=not upper)

@@ -31,14 +31,13 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
-import scipy.sparse as sp
 from numba import njit
 
 from planner.config import ROBOT_RADIUS
 from planner.errors import PlanningError
 from planner.global_planner.lattice import Lattice, build_lattice
-from planner.global_planner.shortest_path import (BACKENDS, DistanceField, distance_field,
-                                                  networkx_graph)
+from planner.global_planner.shortest_path import (BACKENDS, DEFAULT_BACKEND, DistanceField,
+                                                  distance_field, networkx_graph)
 from planner.global_planner.smoothing import smooth_path
 from planner.global_planner.visibility import Visibility, clearance_nodes
 from planner.global_planner.waypoints import ProxyWaypoints
@@ -101,8 +100,9 @@ class GlobalPlanner:
     ----------
     world : World
     lattice : Lattice
-    backend : {'scipy', 'networkx'}
-        Dijkstra backend for the pure shortest path (the guide always uses scipy).
+    backend : {'grid', 'scipy', 'networkx'}
+        Dijkstra backend for the pure shortest path; the guide uses grid (node penalties, no
+        graph) when it is grid, else scipy (a weighted copy of the CSR graph). Same results.
     guide_clearance : float
         Clearance the guide aims for, robot centre to obstacle surface, a (> 1, < 5).
     guide_penalty : float
@@ -111,7 +111,7 @@ class GlobalPlanner:
         Time the lattice took, s (recorded by :meth:`build`).
     """
 
-    def __init__(self, world, lattice: Lattice, backend: str = "scipy",
+    def __init__(self, world, lattice: Lattice, backend: str = DEFAULT_BACKEND,
                  guide_clearance: float = GUIDE_CLEARANCE, guide_penalty: float = GUIDE_PENALTY,
                  build_seconds: float = 0.0, memory_budget: Optional[int] = None):
         if backend not in BACKENDS:
@@ -129,13 +129,14 @@ class GlobalPlanner:
         self.vis = Visibility(world)
         self._fields: OrderedDict = OrderedDict()
         self._guide_fields: OrderedDict = OrderedDict()
-        self._guide_weights: Optional[sp.csr_matrix] = None
+        self._guide_weights = None
+        self._guide_penalty: Optional[np.ndarray] = None
         self._nx = None
 
     @classmethod
     def build(cls, world, spacing: float = 1.0, endpoints=None, margin: float = 10.0,
-              backend: str = "scipy", memory_budget: Optional[int] = None, upper: bool = True,
-              **kwargs) -> "GlobalPlanner":
+              backend: str = DEFAULT_BACKEND, memory_budget: Optional[int] = None,
+              upper: bool = True, **kwargs) -> "GlobalPlanner":
         """Build the lattice (timed) and wrap it; see :func:`build_lattice` for the arguments
         (``upper=False`` stores both edge directions: faster queries, more memory)."""
         t0 = time.perf_counter()
@@ -200,7 +201,7 @@ class GlobalPlanner:
             self.lattice, source, self.backend, nx_graph=self._nx))
 
     def guide_field(self, target: int, limit: Optional[float] = None) -> DistanceField:
-        """Clearance-weighted distance field from node ``target`` (cached; scipy).
+        """Clearance-weighted distance field from node ``target`` (cached).
 
         ``limit`` (cost units, about a) stops the search there; a cached field searched at
         least as far (or in full) is reused.
@@ -209,6 +210,11 @@ class GlobalPlanner:
         have = self._guide_fields.get(key)
         if have is not None and have.limit is not None and (limit is None or have.limit < limit):
             del self._guide_fields[key]  # searched too short for this request
+        if self.backend == "grid":
+            penalty = self.node_penalty()
+            return self._cached(self._guide_fields, key, lambda: distance_field(
+                self.lattice, target, "grid", limit=limit,
+                penalty=penalty if np.any(penalty > 0) else None))
         return self._cached(self._guide_fields, key, lambda: distance_field(
             self.lattice, target, "scipy", weights=self.guide_weights(), limit=limit))
 
@@ -229,12 +235,23 @@ class GlobalPlanner:
         return clearance_nodes(self.vis.cargs, lat.lo, lat.spacing,
                                np.asarray(lat.shape, dtype=np.int64), lat.flat)
 
-    def guide_weights(self) -> sp.csr_matrix:
-        """The lattice with clearance-weighted edge costs (same sparsity), built once."""
-        if self._guide_weights is None:
+    def node_penalty(self) -> np.ndarray:
+        """Per-node guide penalty ``guide_penalty ((g - c) / g)²`` (c the node clearance
+        clipped at g = guide clearance - 1 a), shape (N,), float64; built once."""
+        if self._guide_penalty is None:
             g = self.guide_clearance - ROBOT_RADIUS
             shortfall = (g - np.minimum(self.node_clearance(), g)) / g
-            penalty = (self.guide_penalty * shortfall * shortfall).astype(np.float64)
+            self._guide_penalty = (self.guide_penalty * shortfall * shortfall).astype(
+                np.float64)
+        return self._guide_penalty
+
+    def guide_weights(self):
+        """The lattice with clearance-weighted edge costs (a ``scipy.sparse.csr_matrix`` of
+        the graph's sparsity), built once."""
+        if self._guide_weights is None:
+            import scipy.sparse as sp
+
+            penalty = self.node_penalty()
             graph = self.lattice.graph
             if not np.any(penalty > 0):
                 self._guide_weights = graph
@@ -463,7 +480,7 @@ class GlobalPlan:
 
 
 def plan_global(world, start, target, spacing: float = 1.0, lookahead: float = 12.0,
-                backend: str = "scipy", guide: bool = True, margin: float = 10.0,
+                backend: str = DEFAULT_BACKEND, guide: bool = True, margin: float = 10.0,
                 memory_budget: Optional[int] = None,
                 planner: Optional[GlobalPlanner] = None, **kwargs) -> GlobalPlan:
     """Plan globally from ``start`` to ``target`` (docs/method.md §6).
@@ -477,7 +494,7 @@ def plan_global(world, start, target, spacing: float = 1.0, lookahead: float = 1
         Lattice spacing h, a.
     lookahead : float
         Proxy-target look-ahead ℓ, a.
-    backend : {'scipy', 'networkx'}
+    backend : {'grid', 'scipy', 'networkx'}
     guide : bool
         Compute the clearance-aware guide too (needed by the local layer; the CLI's
         ``shortest-path`` skips it).

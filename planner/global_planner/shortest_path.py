@@ -1,9 +1,13 @@
 """Dijkstra on the lattice: one-source distance fields and path extraction.
 
-Two backends run on exactly the same edges:
+Three backends run on exactly the same edges:
 
-* ``scipy`` (default): ``scipy.sparse.csgraph.dijkstra`` on the lattice's CSR matrix (the
-  upper triangle with ``directed=False``, or both directions with ``directed=True``).
+* ``grid`` (default): the compiled search of :mod:`planner.global_planner.grid_dijkstra`,
+  neighbours found on the fly in the block-sparse grid, no graph stored. It repeats scipy's
+  Fibonacci-heap search step for step, so it returns scipy's distances and predecessors bit
+  for bit; it also stops early at a target and takes per-node guide penalties.
+* ``scipy``: ``scipy.sparse.csgraph.dijkstra`` on the lattice's CSR matrix (built on first
+  use: the upper triangle with ``directed=False``, or both directions with ``directed=True``).
 * ``networkx``: the reference. ``networkx.Graph`` holds about 372 bytes per edge (docs/method.md §10), so
   its graph is only built after a memory check; it is 30–100× slower.
 
@@ -20,20 +24,30 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 import numpy as np
-import scipy.sparse as sp
 from numba import njit
 
 from planner.errors import PlanningError
+from planner.global_planner.grid_dijkstra import NO_PREDECESSOR, grid_dijkstra
 from planner.global_planner.lattice import Lattice, check_memory
+from planner.global_planner.sparse_grid import neighbour_offsets, offset_lengths
 
-BACKENDS = ("scipy", "networkx")
+BACKENDS = ("grid", "scipy", "networkx")
+#: The backend used when none is named.
+DEFAULT_BACKEND = "grid"
 
 #: networkx memory per undirected edge (docs/method.md §10) and per node (adjacency dicts), bytes.
 NETWORKX_BYTES_PER_EDGE = 372
 NETWORKX_BYTES_PER_NODE = 400
 
-#: What scipy writes in the predecessor array for "no predecessor".
-NO_PREDECESSOR = -9999
+
+def scan_offsets(directed: bool) -> np.ndarray:
+    """Neighbour offsets (26, 3) in the order scipy relaxes them: ascending node ids for a
+    directed search of both stored directions; for an undirected search of the upper
+    triangle, the larger ids ascending (the stored row), then the smaller (the transpose)."""
+    offsets = neighbour_offsets()
+    if directed:
+        return offsets
+    return np.ascontiguousarray(np.concatenate([offsets[13:], offsets[:13]]))
 
 
 @njit(cache=True)
@@ -70,14 +84,18 @@ class DistanceField:
         Wall time of the Dijkstra, s.
     limit : float or None
         The search stopped at this distance (nodes beyond read as unreachable); None: none.
+    target : int or None
+        The search stopped once this node was settled: only nodes nearer than it (and it)
+        are reachable; None: a full search.
     """
 
     source: int
     distances: np.ndarray = field(repr=False)
     predecessors: np.ndarray = field(repr=False)
-    backend: str = "scipy"
+    backend: str = DEFAULT_BACKEND
     seconds: float = 0.0
     limit: Optional[float] = None
+    target: Optional[int] = None
 
     def reachable(self, node: int) -> bool:
         """Whether ``node`` is connected to the source."""
@@ -105,9 +123,10 @@ class DistanceField:
         return self.path_to_source(node)[::-1].copy()
 
 
-def distance_field(lattice: Lattice, source: int, backend: str = "scipy",
-                   weights: Optional[sp.csr_matrix] = None,
-                   nx_graph=None, limit: Optional[float] = None) -> DistanceField:
+def distance_field(lattice: Lattice, source: int, backend: str = DEFAULT_BACKEND,
+                   weights=None, nx_graph=None, limit: Optional[float] = None,
+                   penalty: Optional[np.ndarray] = None,
+                   target: Optional[int] = None) -> DistanceField:
     """One Dijkstra from ``source`` over the lattice.
 
     Parameters
@@ -115,23 +134,57 @@ def distance_field(lattice: Lattice, source: int, backend: str = "scipy",
     lattice : Lattice
     source : int
         Source node id.
-    backend : {'scipy', 'networkx'}
+    backend : {'grid', 'scipy', 'networkx'}
     weights : scipy.sparse.csr_matrix, optional
         Same sparsity as ``lattice.graph`` with other (positive) weights; scipy only.
     nx_graph : networkx.Graph, optional
         A graph from :func:`networkx_graph` to reuse (networkx only).
     limit : float, optional
-        Stop the search at this distance (scipy only): distances and paths within it are
+        Stop the search at this distance (grid and scipy): distances and paths within it are
         exact, nodes beyond are unreachable. A short leg then costs a fraction of a full
         Dijkstra (the survey flies dozens of them).
+    penalty : ndarray, shape (N,), optional
+        Grid only: edge (u, v) of length l costs ``l (1 + (penalty[u] + penalty[v]) / 2)``,
+        the same costs as a ``weights`` matrix made that way (the planner's guide).
+    target : int, optional
+        Grid only: stop once this node is settled (its distance and path are exact; nodes
+        farther than it read as unreachable). The other backends ignore it.
     """
     import time
 
     if backend not in BACKENDS:
         raise PlanningError(f"backend: expected one of {', '.join(BACKENDS)} (got {backend!r})")
     source = int(source)
+    for name, node in (("source", source), ("target", target)):
+        if node is not None and not 0 <= int(node) < lattice.nodes:
+            raise PlanningError(f"{name}: node {int(node)} is not one of the lattice's "
+                                f"{lattice.nodes:,} nodes")
     t0 = time.perf_counter()
-    if backend == "scipy":
+    stop = None
+    if backend == "grid":
+        if weights is not None:
+            raise PlanningError("the grid backend takes node penalties, not an edge-weight "
+                                "matrix")
+        if penalty is None:
+            pen = np.zeros(0)
+        else:
+            pen = np.ascontiguousarray(penalty, dtype=np.float64)
+            if pen.shape != (lattice.nodes,):
+                raise PlanningError(f"penalty: expected shape ({lattice.nodes},) "
+                                    f"(got {pen.shape})")
+            if pen.size and not (np.all(np.isfinite(pen)) and pen.min() >= 0):
+                raise PlanningError("penalty: must be finite and >= 0 (Dijkstra needs "
+                                    "positive edge costs)")
+        stop = None if target is None else int(target)
+        b = lattice.blocks
+        offsets = scan_offsets(lattice.directed)
+        dist, pred = grid_dijkstra(b.cells, b.ids.reshape(-1), b.jumps(offsets),
+                                   offset_lengths(offsets, lattice.spacing), source,
+                                   np.inf if limit is None else float(limit),
+                                   -1 if stop is None else stop, pen)
+    elif penalty is not None:
+        raise PlanningError(f"penalty: the {backend} backend takes an edge-weight matrix")
+    elif backend == "scipy":
         from scipy.sparse.csgraph import dijkstra
 
         graph = lattice.graph if weights is None else weights
@@ -146,7 +199,7 @@ def distance_field(lattice: Lattice, source: int, backend: str = "scipy",
         graph = nx_graph if nx_graph is not None else networkx_graph(lattice)
         dist, pred = _networkx_field(graph, lattice.nodes, source)
     return DistanceField(source, dist, pred, backend, time.perf_counter() - t0,
-                         None if limit is None else float(limit))
+                         None if limit is None else float(limit), stop)
 
 
 def networkx_graph(lattice: Lattice, memory_budget: Optional[int] = None):
@@ -161,7 +214,7 @@ def networkx_graph(lattice: Lattice, memory_budget: Optional[int] = None):
 
     need = (NETWORKX_BYTES_PER_EDGE * lattice.edges + NETWORKX_BYTES_PER_NODE * lattice.nodes)
     check_memory("networkx graph", lattice.nodes, lattice.edges, need, memory_budget,
-                 "use the scipy backend or a coarser --spacing")
+                 "use the grid backend or a coarser --spacing")
     u, v, w = lattice.edge_list()
     graph = nx.Graph()
     graph.add_nodes_from(range(lattice.nodes))
@@ -185,7 +238,8 @@ def _networkx_field(graph, nodes: int, source: int) -> tuple[np.ndarray, np.ndar
 
 
 def lattice_shortest_path(lattice: Lattice, source: int, target: int,
-                          backend: str = "scipy") -> tuple[float, np.ndarray, DistanceField]:
+                          backend: str = DEFAULT_BACKEND
+                          ) -> tuple[float, np.ndarray, DistanceField]:
     """Lattice length and node path between two nodes.
 
     Returns

@@ -15,7 +15,9 @@ true distance is 1-Lipschitz even where the bound, assembled bin by bin, is not)
 boundary the steps shrink; they never go below ``eta`` (default 1e-4 a), which is therefore the
 largest possible intrusion. The bound is built from
 
-* the wall: ``(R_c(z) - 1 - d) / L_wall`` with ``L_wall = sqrt(1 + (r1 k1 + r0 k2)^2)`` the
+* the wall: for networks and meshes ``(depth - 1) / L_wall`` with ``depth`` the signed clearance
+  of :func:`planner.geometry.kernels.vessel_depth` (``L_wall`` 1 for a network, 1.8 for a
+  mesh's trilinear field); otherwise ``(R_c(z) - 1 - d) / L_wall`` with ``L_wall = sqrt(1 + (r1 k1 + r0 k2)^2)`` the
   Lipschitz constant of ``R_c(z) - d`` for the curved vessel (1 for a cylinder), and the ends
   ``z - 1`` and ``L - 1 - z``;
 * each cell: ``max(rho - 4s - 1, |h| - 0.5s - 0.2 rho - 1) / 1.2`` (the collision test of
@@ -57,15 +59,14 @@ GUIDE_ETA = 1e-2
 DEFAULT_CAP = 4.0
 
 
-ClearanceArrays = kernels.flat_struct(
+_CLEARANCE_STRUCTS = kernels.family_structs(
     "ClearanceArrays", __name__,
-    """What the clearance kernels read (:func:`clearance_args`): the
-    :class:`~planner.geometry.kernels.VesselParams` fields, ``wall_lipschitz`` (see
+    """What the clearance kernels read (:func:`clearance_args`): the vessel family's fields
+    (:data:`~planner.geometry.kernels.VESSEL_FAMILIES`), ``wall_lipschitz`` (see
     :func:`wall_lipschitz`), the bound's ``cap`` (a), the M cells (``centers`` (M, 3) a, unit
     ``axes`` (M, 3), ``scales`` (M,) a, ``bound_radius`` (M,): radius of each inflated bounding
     sphere, a), then the :class:`~planner.geometry.kernels.CellBins` fields of a grid in which
     each cell is registered wherever it comes within ``cap`` of a bin.""",
-    VesselParams,
     ("wall_lipschitz", float),
     ("cap", float),
     ("centers", np.ndarray),
@@ -74,11 +75,23 @@ ClearanceArrays = kernels.flat_struct(
     ("bound_radius", np.ndarray),
     CellBins,
 )
+ClearanceArrays = _CLEARANCE_STRUCTS[VesselParams]
+NetworkClearanceArrays = _CLEARANCE_STRUCTS[kernels.NetworkVesselParams]
+MeshClearanceArrays = _CLEARANCE_STRUCTS[kernels.MeshVesselParams]
+
+
+#: Lipschitz bound of a mesh vessel's trilinear clearance field: √3 for the interpolant of a
+#: 1-Lipschitz function on a cubic grid, with room for the field's sampling error.
+MESH_FIELD_LIPSCHITZ = 1.8
 
 
 def wall_lipschitz(vessel) -> float:
-    """Lipschitz constant of ``R_c(z) - d(x, y, z)`` for the vessel (1 for straight/free)."""
+    """Lipschitz constant of the wall term: ``R_c(z) - d(x, y, z)`` for a curved vessel, the
+    network depth (1: a max of mins of distances), the mesh clearance field
+    (:data:`MESH_FIELD_LIPSCHITZ`); 1 for straight and free."""
     s = vessel.spec
+    if vessel.kind == VesselKind.MESH:
+        return MESH_FIELD_LIPSCHITZ
     if vessel.kind == VesselKind.CURVED:
         return math.sqrt(1.0 + (abs(s.r1 * s.k1) + abs(s.r0 * s.k2)) ** 2)
     return 1.0
@@ -95,8 +108,8 @@ def clearance_args(world, cap: float = DEFAULT_CAP) -> ClearanceArrays:
     """
     cells = world.cells
     grid = CellGrid.build(cells, margin=cap)  # a cell matters to every bin within ``cap``
-    return ClearanceArrays(
-        **world.vessel.kernel_params()._asdict(),
+    return kernels.build_struct(
+        _CLEARANCE_STRUCTS, world.vessel.kernel_params(),
         wall_lipschitz=wall_lipschitz(world.vessel),
         cap=float(cap),
         centers=np.ascontiguousarray(cells.centers, dtype=np.float64),
@@ -111,7 +124,9 @@ def clearance_args(world, cap: float = DEFAULT_CAP) -> ClearanceArrays:
 def clearance_bound(c, x, y, z):
     """Lower bound on the distance from (x, y, z) to the infeasible set, a; < 0 when infeasible."""
     best = c.cap
-    if c.kind != kernels.KIND_FREE:
+    if c.kind == kernels.KIND_NETWORK or c.kind == kernels.KIND_MESH:
+        best = min(best, (kernels.vessel_depth(c, x, y, z) - ROBOT_CLEARANCE) / c.wall_lipschitz)
+    elif c.kind != kernels.KIND_FREE:
         ends = min(z - ROBOT_CLEARANCE, c.length - ROBOT_CLEARANCE - z)
         yc, radius = kernels.section(c, z)
         dy = y - yc
