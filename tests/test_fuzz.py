@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 
+import numpy as np
 import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
@@ -58,14 +59,45 @@ cell_file = st.one_of(st.sampled_from(sorted(CELL_FILES) + ["missing.json", "."]
 
 
 def write_cell_files(folder) -> None:
+    """The cell files, and the mesh files the vessel strategies name."""
     for name, text in CELL_FILES.items():
         (folder / name).write_text(text)
+    import trimesh
+
+    for name, text in MESH_FILES.items():
+        if text == "tube":  # closed
+            trimesh.creation.cylinder(radius=6.0, height=30.0, sections=24).export(folder / name)
+        elif text == "open":  # a tube with both ends open: capping closes it
+            tube = trimesh.creation.cylinder(radius=6.0, height=30.0, sections=24)
+            keep = np.abs(tube.face_normals[:, 2]) < 0.5
+            trimesh.Trimesh(tube.vertices, tube.faces[keep]).export(folder / name)
+        else:
+            (folder / name).write_text(text)
 
 
+# Networks, trees and meshes (docs/method.md §2): node and edge lists near-valid or broken, tree
+# parameters in and out of range, mesh files good, open, empty, garbage or missing.
+node = st.one_of(st.tuples(st.floats(-50, 50), st.floats(-50, 50), st.floats(-50, 300),
+                           st.floats(-2, 30)).map(list), junk)
+edge = st.one_of(st.tuples(st.integers(-1, 4), st.integers(-1, 4)).map(list),
+                 st.tuples(st.integers(0, 3), st.integers(0, 3), st.floats(-1, 25),
+                           st.floats(-1, 25)).map(list), junk)
+MESH_FILES = {
+    "tube.stl": "tube", "open.stl": "open", "empty.stl": "", "garbage.stl": "solid x\nfoo bar",
+    "notes.txt": "not a mesh",
+}
+mesh_file = st.one_of(st.sampled_from(sorted(MESH_FILES) + ["missing.stl", "."]), junk)
 vessel = st.fixed_dictionaries(
-    {"kind": st.one_of(st.sampled_from(["free", "straight", "curved"]), junk)},
-    optional={k: number for k in ("radius", "length", "k1", "k2", "r0", "r1", "r_avg",
-                                  "radus", "width")},
+    {"kind": st.one_of(st.sampled_from(["free", "straight", "curved", "network", "tree",
+                                        "mesh"]), junk)},
+    optional={**{k: number for k in ("radius", "length", "k1", "k2", "r0", "r1", "r_avg",
+                                     "radus", "width", "root_radius", "root_length",
+                                     "length_ratio", "angle", "scale")},
+              "generations": st.one_of(st.integers(-2, 12), junk),
+              "seed": st.one_of(st.integers(-2, 5), junk),
+              "nodes": st.one_of(st.lists(node, max_size=5), junk),
+              "edges": st.one_of(st.lists(edge, max_size=5), junk),
+              "file": mesh_file},
 )
 scene_dict = st.fixed_dictionaries(
     {"vessel": st.one_of(vessel, junk)},
@@ -111,13 +143,27 @@ def mostly(valid, invalid):
     return st.one_of(valid, valid, valid, invalid)
 
 
-small_vessel = st.fixed_dictionaries({
-    "kind": st.sampled_from(["straight", "curved", "free"]),
-}, optional={
-    "radius": mostly(st.floats(8, 16), st.one_of(st.floats(-5, 8), junk)),
-    "length": mostly(st.floats(20, 60), st.one_of(st.floats(-5, 20), junk)),
-    "r_avg": st.floats(0, 14), "r0": st.floats(-2, 8), "r1": st.floats(0, 10),
-})
+small_vessel = st.one_of(
+    st.fixed_dictionaries({
+        "kind": st.sampled_from(["straight", "curved", "free"]),
+    }, optional={
+        "radius": mostly(st.floats(8, 16), st.one_of(st.floats(-5, 8), junk)),
+        "length": mostly(st.floats(20, 60), st.one_of(st.floats(-5, 20), junk)),
+        "r_avg": st.floats(0, 14), "r0": st.floats(-2, 8), "r1": st.floats(0, 10),
+    }),
+    # A small bifurcation (one node may move, one radius may break) and small trees.
+    st.fixed_dictionaries({
+        "kind": st.just("network"),
+        "nodes": st.tuples(st.floats(-3, 3), st.floats(-12, 12), st.floats(-2, 12)).map(
+            lambda d: [[0, 0, 0, 8], [0, 0, 30 + d[2], 8], [d[1], 0, 55, 6], [-12, 0, 55, d[0]]]),
+        "edges": st.just([[0, 1], [1, 2], [1, 3]]),
+    }),
+    st.fixed_dictionaries({"kind": st.just("tree")}, optional={
+        "generations": st.integers(-1, 2), "root_radius": mostly(st.floats(6, 12), st.floats(-2, 6)),
+        "root_length": st.floats(10, 40), "seed": st.integers(0, 3)}),
+    st.fixed_dictionaries({"kind": st.just("mesh"), "file": mesh_file},
+                          optional={"scale": mostly(st.floats(0.5, 1.5), st.floats(-1, 0.5))}),
+)
 small_cell = st.fixed_dictionaries({
     "center": mostly(st.tuples(st.floats(-6, 6), st.floats(-6, 6), st.floats(0, 60)).map(list),
                      st.lists(st.floats(-40, 100), min_size=3, max_size=3)),

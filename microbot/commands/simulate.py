@@ -26,7 +26,8 @@ def simulate(
                                         "scene's start)."),
     orientation: Optional[str] = typer.Option(
         None, "--orientation", help="PX,PY,PZ initial propulsion direction (normalised; default: "
-        "along the vessel axis, +x in free space)."),
+        "along the vessel axis (a network: the start's segment; a mesh: inward from the nearest "
+        "capped end), +x in free space)."),
     actions: str = typer.Option("0,0", "--actions", help="W1,W2 in [-1, 1], held every step: "
                                 "w1 turns in the horizontal plane, w2 tilts out of it."),
     seed: int = typer.Option(0, "--seed", help="Noise seed. Robot i draws from its own stream, "
@@ -61,8 +62,7 @@ def simulate(
     if reason:
         fail(f"start {tuple(spec.start)} is {reason}")
     if p0 is None:
-        p0 = (1.0, 0.0, 0.0) if world.vessel.is_free else tuple(
-            world.vessel.tangent(np.array(spec.start[2])))
+        p0 = world.vessel.default_heading(spec.start)
     sim = Simulator(world, spec.robot, spec.flow)
     state = RobotState.create(np.tile(spec.start, (robots, 1)), np.tile(p0, (robots, 1)))
     rngs = spawn_generators(seed, robots)

@@ -24,7 +24,7 @@ from typing import Iterator, Optional
 import numpy as np
 
 from planner.config import (CellSpec, FlowKind, FlowSpec, RbcSpec, RobotSpec, SceneSpec,
-                            VesselSpec, default_endpoints)
+                            VesselSpec, default_endpoints, load_scene)
 
 FREE_TARGETS = [tuple(30.0 * np.array(s)) for s in itertools.product((1, -1), repeat=3)]
 #: occluded: start-to-target distance and the blocking cell's scale (docs/method.md §8).
@@ -162,6 +162,30 @@ def _vessel_flow():
     return tuple(out)
 
 
+#: network: the bundled scenes flown from the root's open end to every leaf (docs/method.md §8).
+NETWORK_SCENES = ("bifurcation", "tree")
+NETWORK_BUDGET = 800
+NETWORK_FRACTION = 0.10
+
+
+def _network():
+    """One configuration per leaf (open end after the first) of each bundled network scene:
+    its vessel with 10 % cells, from 1 a inside the first open end to 1 a inside the leaf."""
+    configs = []
+    for name in NETWORK_SCENES:
+        vessel = load_scene(name).vessel
+        arrays = vessel.network_arrays()
+        start = arrays.inside_point(0)
+        for k in range(1, len(arrays.open_nodes)):
+            target = arrays.inside_point(k)
+
+            def make(i: int, vessel=vessel, start=start, target=target) -> SceneSpec:
+                rbc = RbcSpec(NETWORK_FRACTION, RbcSpec().scale, 1000 + i)
+                return SceneSpec(vessel=vessel, rbc=rbc, start=start, target=target)
+            configs.append((f"{name}-end{k}", make))
+    return tuple(configs)
+
+
 SUITES: dict[str, Suite] = {
     s.name: s
     for s in [
@@ -190,6 +214,9 @@ SUITES: dict[str, Suite] = {
         Suite("lookahead", "straight (R, f) = (50, 10 %), (25, 10 %), (12, 10 %) with the SI's "
               "proxy rule (the guide point ℓ ahead, even behind a cell)", STRAIGHT_BUDGET, 10,
               _straight(_SENSED), proxy="lookahead"),
+        Suite("network", "data/bifurcation.yaml (a trunk, two branches) and the default tree "
+              "(data/tree.yaml, 8 leaves), 10 % cells: the root's open end to every leaf",
+              NETWORK_BUDGET, 5, _network()),
     ]
 }
 

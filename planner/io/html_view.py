@@ -82,14 +82,11 @@ def _vessel_traces(vessel) -> list:
 
     if vessel.is_free:
         return []
+    if vessel.is_network or vessel.is_mesh:
+        # No z-slice axis gives rings there: the lumen's surface alone shows the branches.
+        return [_wall_trace(vessel_mesh(vessel, n_theta=24))]
     # ~120 slices along the axis and 32 around whatever the length: a few thousand triangles.
-    mesh = vessel_mesh(vessel, n_theta=32, dz=max(2.0, vessel.length / 120.0))
-    faces = np.asarray(mesh.faces, dtype=np.uint32)
-    wall = go.Mesh3d(**_xyz(mesh.vertices), i=faces[:, 0], j=faces[:, 1], k=faces[:, 2],
-                     color=_VESSEL_COLOR, opacity=0.12, name="vessel wall", hoverinfo="skip",
-                     flatshading=False, lighting={"ambient": 0.8, "diffuse": 0.3,
-                                                  "specular": 0.0},
-                     showlegend=True)
+    wall = _wall_trace(vessel_mesh(vessel, n_theta=32, dz=max(2.0, vessel.length / 120.0)))
     z = np.linspace(0.0, vessel.length, 13)
     theta = np.linspace(0.0, 2 * np.pi, 41)
     r = vessel.section_radius(z)[:, None]
@@ -102,6 +99,18 @@ def _vessel_traces(vessel) -> list:
                          opacity=0.35, name="wall rings", hoverinfo="skip", showlegend=False,
                          connectgaps=False)
     return [wall, rings]
+
+
+def _wall_trace(mesh):
+    """The vessel wall ``mesh`` (trimesh) as a faint surface."""
+    import plotly.graph_objects as go
+
+    faces = np.asarray(mesh.faces, dtype=np.uint32)
+    return go.Mesh3d(**_xyz(mesh.vertices), i=faces[:, 0], j=faces[:, 1], k=faces[:, 2],
+                     color=_VESSEL_COLOR, opacity=0.12, name="vessel wall", hoverinfo="skip",
+                     flatshading=False, lighting={"ambient": 0.8, "diffuse": 0.3,
+                                                  "specular": 0.0},
+                     showlegend=True)
 
 
 def _cells_vertices(cells) -> tuple[np.ndarray, np.ndarray]:

@@ -36,7 +36,18 @@ def draw_world(ax, world, route: np.ndarray, cell_radius: float = 14.0,
     from planner.geometry.rbc import Cells, cells_mesh
 
     v = world.vessel
-    if not v.is_free:
+    if v.is_network or v.is_mesh:
+        # No z-slice axis: the lumen's surface itself, faint, shows every branch.
+        from planner.geometry.mesh import vessel_mesh
+
+        wall = vessel_mesh(v, n_theta=24)
+        if len(wall.faces) > 20_000:  # a big imported mesh: every n-th face still reads
+            wall = wall.submesh([np.arange(0, len(wall.faces), len(wall.faces) // 20_000 + 1)],
+                                append=True)
+        ax.add_collection3d(Poly3DCollection(view_points(wall.vertices)[wall.faces],
+                                             facecolor=(0.84, 0.15, 0.16, 0.05),
+                                             edgecolor=(0.84, 0.15, 0.16, 0.06), linewidth=0.2))
+    elif not v.is_free:
         z = np.linspace(0, v.length, 80)
         theta = np.linspace(0, 2 * np.pi, 40)
         r = v.section_radius(z)[:, None]
@@ -99,9 +110,19 @@ def route_figure(extent: np.ndarray):
     return fig, ax, fig.add_axes(RUN_TIME_PANEL)
 
 
-def side_view(ax) -> None:
-    """Look across the vessel's axis, without perspective: the axis ticks line up with it."""
-    ax.view_init(elev=16, azim=-86)
+def side_view(ax, world=None) -> None:
+    """Look across the vessel's axis, without perspective: the axis ticks line up with it.
+
+    A network or mesh vessel whose branches spread more along x than along y is seen from
+    above (along y) instead, so that its branches lie side by side, not one behind another.
+    """
+    elev = 16
+    v = None if world is None else world.vessel
+    if v is not None and (v.is_network or v.is_mesh):
+        lo, hi = v.bounds()
+        if hi[0] - lo[0] > hi[1] - lo[1]:
+            elev = 75
+    ax.view_init(elev=elev, azim=-86)
     ax.set_proj_type("ortho")
 
 
@@ -133,7 +154,7 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
     box = route if world.vessel.is_free else np.concatenate([route, np.array(world.vessel.bounds())])
     equal_box(ax, view_points(box))
     label_axes(ax)
-    side_view(ax)
+    side_view(ax, world)
     handles, labels = ax.get_legend_handles_labels()
     fig.legend(handles, labels, loc="upper left", fontsize=9, bbox_to_anchor=(0.05, 0.95))
     cb = fig.colorbar(sc, cax=fig.add_axes(RUN_COLORBAR))

@@ -131,7 +131,7 @@ def plot_survey(world, result, path, title: str = "") -> None:
     equal_box(ax, view_points(np.concatenate([traj, result.tour_path, bounds])), pad=3.0)
     label_axes(ax)
     if long:
-        side_view(ax)
+        side_view(ax, world)
         # The 3D panel overhangs the figure: the legend goes on the figure, as in plot_run.
         handles, labels = ax.get_legend_handles_labels()
         fig.legend(handles, labels, loc="upper left", fontsize=10, bbox_to_anchor=(0.05, 0.95))

@@ -170,6 +170,9 @@ def place_stops(lattice, members: np.ndarray, start_node: int, cfg: SurveyConfig
     if cfg.pattern == "tour":
         wp = grid_waypoints(lattice, members, s, cfg.reach - cfg.visit_radius)
     else:
+        if not vessel.has_axis:
+            raise SurveyError(f"--pattern helix: a {vessel.kind} vessel has no single axis to "
+                              "wind a helix about; use --pattern tour")
         step = cfg.helix_step if cfg.helix_step is not None else 0.75 * cfg.reach
         pts = helix_points(vessel, s, step, margin=min(0.5 * cfg.reach, 0.25 * vessel.length))
         wp = snap_points(lattice, members, pts, radius=max(3.0, 2.0 * lattice.spacing))
