@@ -22,9 +22,17 @@ err = Console(stderr=True, highlight=False, markup=False)
 out = Console(highlight=False, markup=False)
 
 
+#: The characters ``str.splitlines`` breaks at, written as escapes in an error line so that a
+#: file name or value holding one (``"0\x1e"``) cannot split the message.
+_LINE_BREAKS = {ord(c): c.encode("unicode_escape").decode("ascii")
+                for c in "\n\r\v\f\x1c\x1d\x1e\x85\u2028\u2029"}
+
+
 def report_error(message: str, label: str = "error") -> None:
-    """One line on stderr: a bold red label, then the message exactly as written."""
-    err.print(Text.assemble((f"{label}:", "bold red"), " ", message), soft_wrap=True)
+    """One line on stderr: a bold red label, then the message as written (line breaks inside
+    it, e.g. in a user's file name, shown as escapes)."""
+    err.print(Text.assemble((f"{label}:", "bold red"), " ", message.translate(_LINE_BREAKS)),
+              soft_wrap=True)
 
 
 def fail(message: str) -> None:

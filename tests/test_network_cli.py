@@ -117,3 +117,33 @@ def test_default_heading_follows_the_branch():
 def test_helix_survey_needs_an_axis():
     res = runner.invoke(app, ["survey", "--vessel", "bifurcation", "--pattern", "helix", "--json"])
     assert res.exit_code == 2 and "no single axis" in res.stderr and res.stdout == ""
+
+
+@pytest.mark.parametrize("content, message", [
+    ("", "empty"),
+    ("solid junk\nfacet normal 0 0\n", "vessel.file"),
+])
+def test_a_broken_mesh_exits_2_with_one_line(tmp_path, content, message):
+    (tmp_path / "bad.stl").write_text(content)
+    (tmp_path / "scene.yaml").write_text("vessel: {kind: mesh, file: bad.stl}\n")
+    res = runner.invoke(app, ["plan", "--vessel", str(tmp_path / "scene.yaml"), "--json"])
+    assert res.exit_code == 2 and res.stdout == ""
+    assert len(res.stderr.strip().splitlines()) == 1 and message in res.stderr
+
+
+def test_a_mesh_with_one_open_end_needs_its_endpoints(tmp_path):
+    import trimesh
+
+    box = trimesh.creation.box(extents=(20, 20, 60))
+    corner = np.flatnonzero((box.faces == 0).any(axis=1))  # the faces at one corner: one hole
+    keep = np.setdiff1d(np.arange(len(box.faces)), corner)
+    trimesh.Trimesh(box.vertices, box.faces[keep], process=False).export(tmp_path / "open.stl")
+    (tmp_path / "scene.yaml").write_text("vessel: {kind: mesh, file: open.stl}\n")
+    res = runner.invoke(app, ["scene", "--vessel", str(tmp_path / "scene.yaml"), "--json"])
+    assert res.exit_code == 2 and res.stdout == ""
+    assert "give start and target" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    (tmp_path / "scene.yaml").write_text("vessel: {kind: mesh, file: open.stl}\n"
+                                         "start: [0, 0, -20]\ntarget: [0, 0, 20]\n")
+    res = runner.invoke(app, ["scene", "--vessel", str(tmp_path / "scene.yaml"), "--json"])
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["kind"] == "mesh"

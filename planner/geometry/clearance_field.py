@@ -226,9 +226,13 @@ def build_clearance_field(mesh, spacing: float = DEFAULT_SPACING, band=None) -> 
 
 def cache_dirs(mesh_path) -> list[Path]:
     """Where the field of ``mesh_path`` is cached, in order of preference."""
+    dirs = [Path(mesh_path).parent / ".microbot-cache"]
     xdg = os.environ.get("XDG_CACHE_HOME")
-    user = Path(xdg) / "microbot" if xdg else Path.home() / ".cache" / "microbot"
-    return [Path(mesh_path).parent / ".microbot-cache", user]
+    try:
+        dirs.append(Path(xdg) / "microbot" if xdg else Path.home() / ".cache" / "microbot")
+    except RuntimeError:  # no home folder: the mesh's own folder only
+        pass
+    return dirs
 
 
 def cache_name(vessel_mesh, spacing: float) -> str:
