@@ -174,6 +174,14 @@ def build_struct(classes: dict, vessel, **fields):
     return classes[type(vessel)](**vessel._asdict(), **fields)
 
 
+def inline_for_branching(expr, caller_info, callee_info) -> bool:
+    """numba inline cost model of the per-family overloads below: inline a network's or mesh's
+    implementation into its caller (a call boundary there passes every array of the big struct,
+    measured 2.6× slower), keep a plain vessel's as a call (LLVM does better with it: 200 k
+    feasibility tests 23–29 ms against 45–53 ms inlined)."""
+    return struct_family(callee_info.signature.args[0]) != "axis"
+
+
 def struct_family(struct_type) -> str:
     """``'network'``, ``'mesh'`` or ``'axis'``: the family of a numba struct type (at compile
     time, from its field names)."""
@@ -243,7 +251,7 @@ def vessel_depth(vessel, x, y, z):
     raise TypeError("vessel_depth runs in compiled code; use vessel_depth_points")
 
 
-@overload(vessel_depth)
+@overload(vessel_depth, inline=inline_for_branching)
 def _vessel_depth_family(vessel, x, y, z):
     family = struct_family(vessel)
     if family == "network":
@@ -281,7 +289,7 @@ def inside_vessel(vessel, x, y, z, clearance):
     raise TypeError("inside_vessel runs in compiled code")
 
 
-@overload(inside_vessel)
+@overload(inside_vessel, inline=inline_for_branching)
 def _inside_vessel_family(vessel, x, y, z, clearance):
     family = struct_family(vessel)
     if family == "network":

@@ -20,7 +20,7 @@ from numba import njit
 from numba.extending import overload
 
 from planner.config import FLOW_KINDS, FlowKind, FlowSpec
-from planner.geometry.kernels import KIND_CURVED, section, struct_family
+from planner.geometry.kernels import KIND_CURVED, inline_for_branching, section, struct_family
 from planner.sim.network_flow import network_poiseuille
 
 #: The kernels' integer code of each flow kind: its position in :data:`FLOW_KINDS`.
@@ -54,7 +54,7 @@ def poiseuille_at(max_speed, vessel, x, y, z):
     raise TypeError("poiseuille_at runs in compiled code")
 
 
-@overload(poiseuille_at)
+@overload(poiseuille_at, inline=inline_for_branching)
 def _poiseuille_family(max_speed, vessel, x, y, z):
     family = struct_family(vessel)
     if family == "network":
