@@ -23,6 +23,18 @@ def scene_with_overrides(
     return spec.with_overrides(**changes) if changes else spec
 
 
+def refuse_moving_cells(spec: SceneSpec, command: str) -> None:
+    """Moving cells (``rbc.motion``) are read and their motion is modelled
+    (:mod:`planner.sim.cell_motion`), but the robot's simulation does not move them yet: a run
+    that would quietly freeze them is refused instead."""
+    from microbot.common import fail
+
+    if spec.rbc.motion.kind != "static":
+        fail(f"rbc.motion.kind: {command} does not simulate moving cells yet (the cells' own "
+             f"motion is modelled, the robot among them is not); use kind: static, or "
+             f"`microbot scene` and `shortest-path` for a snapshot")
+
+
 def build_world(spec: SceneSpec, as_json: bool = False) -> World:
     """Place the cells (with a progress bar on long placements) and index them."""
     from microbot.common import progress

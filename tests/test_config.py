@@ -267,3 +267,95 @@ def test_mesh_without_open_ends_needs_endpoints(tmp_path):
     s = parse_scene({"vessel": {"kind": "mesh", "file": "ball.stl"}, "start": [0, 0, 0],
                      "target": [0, 0, 5]}, base=tmp_path)
     assert s.start == (0.0, 0.0, 0.0)
+
+
+# --- moving cells (rbc.motion) ----------------------------------------------------------------
+
+
+def test_motion_defaults_to_static_and_static_writes_nothing():
+    from planner.config.specs import MOTION_KINDS, MotionSpec
+
+    assert MOTION_KINDS == ("static", "flow", "brownian")
+    s = load_scene("data/curved.yaml")
+    assert s.rbc.motion == MotionSpec() and not s.rbc.motion.moving
+    assert (s.rbc.motion.d_t, s.rbc.motion.d_r) == (0.0, 0.0)
+    assert "motion" not in s.as_yaml()["rbc"]
+    assert "rbc" not in SceneSpec(VesselSpec("free")).as_yaml()
+    spelled = parse_scene({"vessel": {"kind": "straight"},
+                           "rbc": {"motion": {"kind": "static", "d_t": 0, "d_r": 0}}})
+    assert spelled.rbc == RbcSpec() and parse_scene({"vessel": {"kind": "straight"},
+                                                     "rbc": {"motion": {}}}).rbc == RbcSpec()
+
+
+def _moving_scenes(tmp_path):
+    cell = {"center": [0, 0, 12], "axis": [0, 0, 1], "scale": 2.0}
+    poiseuille = {"kind": "poiseuille", "max_speed": 20}
+    uniform = {"kind": "uniform", "velocity": [0, 0, 10]}
+    _open_tube(tmp_path / "tube.stl")
+    return [
+        {"vessel": {"kind": "straight", "radius": 20, "length": 80}, "flow": poiseuille,
+         "rbc": {"volume_fraction": 0.05, "motion": {"kind": "flow", "d_r": 0.25}}},
+        {"vessel": {"kind": "curved"}, "rbc": {"cells": [cell], "motion": {"kind": "brownian",
+                                                                           "d_t": 0.17}}},
+        {**_net(), "flow": poiseuille, "rbc": {"volume_fraction": 0.1, "motion": {"kind": "flow"}}},
+        {"vessel": {"kind": "tree", "generations": 2},
+         "rbc": {"motion": {"kind": "brownian", "d_t": 1, "d_r": 2}}},
+        {"vessel": {"kind": "free"}, "flow": uniform,
+         "rbc": {"cells": [cell], "motion": {"kind": "flow", "d_t": 0.5}}},
+        {"vessel": {"kind": "free"}, "rbc": {"motion": {"kind": "brownian", "d_t": 3}}},
+        {"vessel": {"kind": "mesh", "file": "tube.stl"}, "flow": uniform,
+         "rbc": {"cells": [cell], "motion": {"kind": "flow", "d_t": 0.1, "d_r": 0.1}}},
+    ]
+
+
+def test_motion_round_trips_in_every_vessel_kind(tmp_path):
+    for data in _moving_scenes(tmp_path):
+        s = parse_scene(data, base=tmp_path)
+        given = data["rbc"]["motion"]
+        assert s.rbc.motion.kind == given["kind"] and s.rbc.motion.moving
+        assert s.rbc.motion.d_t == given.get("d_t", 0.0)
+        assert s.rbc.motion.d_r == given.get("d_r", 0.0)
+        assert s.as_yaml()["rbc"]["motion"] == {"kind": given["kind"], "d_t": s.rbc.motion.d_t,
+                                                "d_r": s.rbc.motion.d_r}
+        assert parse_scene(s.as_yaml()) == s
+        path = tmp_path / "again.yaml"
+        path.write_text(yaml.safe_dump(s.as_yaml()))
+        assert load_scene(path) == s
+
+
+def test_motion_applies_to_cells_from_a_file(tmp_path):
+    (tmp_path / "cells.json").write_text('[{"center": [0, 0, 10], "axis": [1, 0, 0], '
+                                         '"scale": 1.5}]')
+    s = parse_scene({"vessel": {"kind": "straight"}, "rbc": {"file": "cells.json", "motion": {
+        "kind": "brownian", "d_t": 0.2}}}, base=tmp_path)
+    assert len(s.rbc.cells) == 1 and s.rbc.motion.kind == "brownian"
+
+
+BAD_MOTION = [
+    ({"kind": "wobble"}, {}, "rbc.motion.kind", "'brownian'"),
+    ({"kind": "flow"}, {}, "rbc.motion.kind", "flow needs a flow"),
+    ({"kind": "flow"}, {"kind": "none"}, "rbc.motion.kind", "flow needs a flow"),
+    ({"kind": "brownian", "d_t": -1}, {}, "rbc.motion.d_t", ">= 0"),
+    ({"kind": "flow", "d_r": -0.5}, {"kind": "uniform", "velocity": [0, 0, 1]},
+     "rbc.motion.d_r", ">= 0"),
+    ({"kind": "brownian", "d_t": "fast"}, {}, "rbc.motion.d_t", "number"),
+    ({"kind": "brownian", "d_r": True}, {}, "rbc.motion.d_r", "number"),
+    ({"kind": "brownian", "speed": 3}, {}, "rbc.motion.speed", "unknown key"),
+    ({"d_t": 1.0}, {}, "rbc.motion.d_t", "static cells do not diffuse"),
+    ({"kind": "static", "d_r": 1.0}, {}, "rbc.motion.d_r", "static cells do not diffuse"),
+    ("flow", {}, "rbc.motion", "mapping"),
+]
+
+
+@pytest.mark.parametrize("motion,flow,key,words", BAD_MOTION,
+                         ids=[f"{k}-{i}" for i, (_, _, k, _) in enumerate(BAD_MOTION)])
+def test_motion_errors_name_the_key(motion, flow, key, words):
+    for vessel in ({"kind": "straight"}, {"kind": "tree"}):
+        data = {"vessel": vessel, "rbc": {"volume_fraction": 0.05, "motion": motion}}
+        if flow:
+            data["flow"] = flow
+        with pytest.raises(SceneError) as info:
+            parse_scene(data, source="s.yaml")
+        message = str(info.value)
+        assert message.startswith(f"s.yaml: {key}:"), message
+        assert words in message and "\n" not in message

@@ -56,6 +56,11 @@ CELL_FILES = {
     "not-a-list.json": json.dumps({"cells": 3}),
 }
 cell_file = st.one_of(st.sampled_from(sorted(CELL_FILES) + ["missing.json", "."]), junk)
+# Moving cells (docs/method.md §2): rbc.motion with its kinds, diffusion of either sign, junk.
+motion = st.one_of(st.fixed_dictionaries({}, optional={
+    "kind": st.one_of(st.sampled_from(["static", "flow", "brownian"]), junk),
+    "d_t": st.one_of(st.floats(-1, 5), junk), "d_r": st.one_of(st.floats(-1, 5), junk),
+    "speed": junk}), junk)
 
 
 def write_cell_files(folder) -> None:
@@ -105,7 +110,8 @@ scene_dict = st.fixed_dictionaries(
         "rbc": st.one_of(st.fixed_dictionaries({}, optional={
             "volume_fraction": st.one_of(st.floats(-0.5, 1.5), junk),
             "scale": st.one_of(st.lists(st.floats(0, 3), min_size=2, max_size=2), junk),
-            "seed": number, "colour": junk, "cells": cell_list, "file": cell_file}), junk),
+            "seed": number, "colour": junk, "cells": cell_list, "file": cell_file,
+            "motion": motion}), junk),
         "flow": st.one_of(st.fixed_dictionaries({}, optional={
             "kind": st.one_of(st.sampled_from(["none", "uniform", "poiseuille"]), junk),
             "velocity": vec, "max_speed": number}), junk),
@@ -161,7 +167,8 @@ small_vessel = st.one_of(
     st.fixed_dictionaries({"kind": st.just("tree")}, optional={
         "generations": st.integers(-1, 2), "root_radius": mostly(st.floats(6, 12), st.floats(-2, 6)),
         "root_length": st.floats(10, 40), "seed": st.integers(0, 3)}),
-    st.fixed_dictionaries({"kind": st.just("mesh"), "file": mesh_file},
+    st.fixed_dictionaries({"kind": st.just("mesh"),
+                           "file": mostly(st.just("open.stl"), mesh_file)},
                           optional={"scale": mostly(st.floats(0.5, 1.5), st.floats(-1, 0.5))}),
 )
 small_cell = st.fixed_dictionaries({
@@ -170,11 +177,16 @@ small_cell = st.fixed_dictionaries({
     "axis": mostly(st.lists(st.floats(-1, 1), min_size=3, max_size=3), st.just([0, 0, 0])),
     "scale": mostly(st.floats(0.5, 2.5), st.floats(-1, 0)),
 })
+small_motion = mostly(st.fixed_dictionaries(
+    {"kind": st.sampled_from(["static", "flow", "brownian"])},
+    optional={"d_t": mostly(st.floats(0, 2), st.floats(-1, 0)), "d_r": st.floats(0, 2)}),
+    motion)
 small_rbc = st.one_of(
     st.fixed_dictionaries({"volume_fraction": mostly(st.floats(0, 0.12), junk)},
-                          optional={"seed": st.integers(0, 5)}),
-    st.fixed_dictionaries({"cells": st.lists(small_cell, max_size=3)}),
-    st.fixed_dictionaries({"file": cell_file}),
+                          optional={"seed": st.integers(0, 5), "motion": small_motion}),
+    st.fixed_dictionaries({"cells": st.lists(small_cell, max_size=3)},
+                          optional={"motion": small_motion}),
+    st.fixed_dictionaries({"file": cell_file}, optional={"motion": small_motion}),
 )
 small_scene = st.fixed_dictionaries({"vessel": small_vessel}, optional={
     "rbc": small_rbc,
@@ -208,7 +220,8 @@ def test_cli_succeeds_or_exits_2(tmp_path_factory, data, steps, start, command):
     res = runner.invoke(app, args)
     assert res.exit_code in (0, 2), (args, data, res.output, res.exception)
     listed = isinstance(data.get("rbc"), dict) and set(data["rbc"]) & {"cells", "file"}
-    event(f"{command}: exit {res.exit_code}" + (" (listed cells)" if listed else ""))
+    event(f"{command} {data['vessel']['kind']}: exit {res.exit_code}"
+          + (" (listed cells)" if listed else ""))
     assert "Traceback" not in res.stderr
     if res.exit_code == 2:
         assert res.stdout == "" and len(res.stderr.strip().splitlines()) == 1

@@ -162,11 +162,12 @@ def _study(study, suite, seeds, controller, model, spacing, out_dir, pairs, vess
         policy = load_policy(model)  # a missing or corrupt model fails now, not an hour in
     with progress(as_json) as bar:
         if study == "fig6":
-            from microbot.scenes import build_world
+            from microbot.scenes import build_world, refuse_moving_cells
             from planner.config import load_scene
             from planner.evaluation.studies import FIG6_BUDGET, run_fig6
 
             spec = load_scene(vessel or DEFAULT_FIG6_VESSEL)
+            refuse_moving_cells(spec, "evaluate --study fig6")
             if spec.vessel.kind == "free":
                 fail(f"--vessel {vessel}: fig6 needs a vessel with cells, not free space")
             world = build_world(spec, as_json)

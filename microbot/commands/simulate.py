@@ -11,7 +11,7 @@ import typer
 
 from microbot.common import (JSON_HELP, VESSEL_HELP, check_writable_file, command, emit, fail, out,
                         parse_vector, progress)
-from microbot.scenes import build_world, scene_with_overrides
+from microbot.scenes import build_world, refuse_moving_cells, scene_with_overrides
 
 CSV_COLUMNS = ["robot", "step", "t", "x", "y", "z", "px", "py", "pz", "collisions"]
 
@@ -54,6 +54,7 @@ def simulate(
         fail(f"--actions: w1 and w2 must lie in [-1, 1] (got {actions})")
     check_writable_file(csv_path, "--out")
     spec = scene_with_overrides(vessel, start=parse_vector(start, "--start"))
+    refuse_moving_cells(spec, "simulate")
     p0 = parse_vector(orientation, "--orientation")
     if p0 is not None and np.linalg.norm(p0) == 0:
         fail("--orientation: must be a non-zero vector")

@@ -14,7 +14,7 @@ from microbot.common import (CONTROLLER_OPTION, EXECUTOR_HELP, GLOBAL_MAP_OPTION
                              check_flight, check_global_map, check_positive, check_proxy,
                              check_writable_dir, command, emit, fail, out, parse_vector,
                              progress, replan_steps)
-from microbot.scenes import build_world, scene_with_overrides
+from microbot.scenes import build_world, refuse_moving_cells, scene_with_overrides
 
 
 @command
@@ -92,9 +92,10 @@ def survey(
     except SurveyError as exc:  # name the option as the user typed it
         fail(f"--{exc}")
     spec = scene_with_overrides(vessel, parse_vector(start, "--start"))
+    refuse_moving_cells(spec, "survey")
     if spec.vessel.kind == "free":
         fail(f"--vessel {vessel}: free space is unbounded, there is no volume to survey; "
-             "give a straight or curved vessel")
+             "give a vessel (straight, curved, network, tree or mesh)")
     policy = None
     if controller == "policy":
         from planner.local.policy_io import load_policy

@@ -28,9 +28,10 @@ from typing_extensions import Annotated
 
 from planner.config.mesh_file import read_vessel_mesh
 from planner.config.network_graph import check_network, parse_edges, parse_nodes
-from planner.config.specs import (FLOW_KINDS, ROBOT_RADIUS, VESSEL_KEYS, VESSEL_KINDS,
-                                  CellSpec, FlowKind, FlowSpec, RbcSpec, RobotSpec,
-                                  SceneSpec, VesselKind, VesselSpec)
+from planner.config.specs import (FLOW_KINDS, MOTION_KINDS, ROBOT_RADIUS, VESSEL_KEYS,
+                                  VESSEL_KINDS, CellSpec, FlowKind, FlowSpec, MotionKind,
+                                  MotionSpec, RbcSpec, RobotSpec, SceneSpec, VesselKind,
+                                  VesselSpec)
 from planner.config.tree import MAX_GENERATIONS, MURRAY_RATIO, tree_network
 from planner.errors import SceneError
 from planner.util.resources import bundled_scene_names, resolve_scene_path
@@ -161,8 +162,11 @@ _VesselBlock = _yaml_block(
     file=Text,
 )
 _CellBlock = _yaml_block(CellSpec)
+_MotionBlock = _yaml_block(MotionSpec, kind=Literal[MOTION_KINDS])
 _RbcBlock = _yaml_block(
     RbcSpec,
+    unset=("motion",),
+    motion=_MotionBlock,
     cells=Optional[Annotated[list[_CellBlock], BeforeValidator(_cell_list)]],  # type: ignore
     yaml_only={"file": (Optional[Text], None)},
 )
@@ -281,7 +285,11 @@ def _resolve_mesh(given: dict, base: Optional[Path]) -> VesselSpec:
                          "to the scene file)")
     scale = given.get("scale", VesselSpec.scale)
     _positive("vessel.scale", scale)
-    path = Path(given["file"]).expanduser()
+    path = Path(given["file"])
+    try:
+        path = path.expanduser()
+    except RuntimeError:  # "~user" for no such user, or no home folder: the name as written
+        pass
     if not path.is_absolute() and base is not None:
         path = base / path
     path = Path(os.path.abspath(path))
@@ -292,8 +300,8 @@ def _resolve_mesh(given: dict, base: Optional[Path]) -> VesselSpec:
 def _resolve_rbc(block: Any, vessel: VesselSpec, base: Optional[Path] = None) -> RbcSpec:
     if block is None:
         return RbcSpec()
-    given = block.model_dump(exclude={"cells", "file"})
-    spec = RbcSpec(**given)
+    given = block.model_dump(exclude={"cells", "file", "motion"})
+    spec = RbcSpec(**given, motion=_resolve_motion(block.motion))
     if not 0.0 <= spec.volume_fraction < 1.0:
         raise SceneError(
             f"rbc.volume_fraction: must be in [0, 1) (got {spec.volume_fraction:g}); "
@@ -324,6 +332,27 @@ def _resolve_rbc(block: Any, vessel: VesselSpec, base: Optional[Path] = None) ->
     if block.file is not None:
         return replace(spec, cells=_cells_from_file(block.file, base))
     return spec
+
+
+def _resolve_motion(block: Any) -> MotionSpec:
+    if block is None:
+        return MotionSpec()
+    spec = MotionSpec(**block.model_dump())
+    for key in ("d_t", "d_r"):
+        value = getattr(spec, key)
+        if value < 0:
+            raise SceneError(f"rbc.motion.{key}: must be >= 0 (got {value:g})")
+        if value > 0 and not spec.moving:
+            raise SceneError(f"rbc.motion.{key}: static cells do not diffuse (got {value:g}); "
+                             "use kind: brownian or kind: flow")
+    return spec
+
+
+def _check_motion(motion: MotionSpec, flow: FlowSpec) -> None:
+    """The combinations of ``rbc.motion`` and ``flow`` that cannot be run."""
+    if motion.kind == MotionKind.FLOW and flow.kind == FlowKind.NONE:
+        raise SceneError("rbc.motion.kind: flow needs a flow to ride (flow.kind is none); give "
+                         "the scene a uniform or poiseuille flow, or use kind: brownian")
 
 
 def _listed_cells(records: list, key: str) -> tuple[CellSpec, ...]:
@@ -469,6 +498,7 @@ def parse_scene(data: Any, source: str = "scene", base: Optional[str | Path] = N
         vessel = _resolve_vessel(raw.vessel, folder)
         rbc = _resolve_rbc(raw.rbc, vessel, folder)
         flow = _resolve_flow(raw.flow, vessel)
+        _check_motion(rbc.motion, flow)
         robot = _resolve_robot(raw.robot)
         # Inside the try: a mesh's default endpoints read its ends, which may be missing.
         return SceneSpec(

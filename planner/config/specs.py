@@ -49,10 +49,20 @@ class FlowKind(_Kind):
     POISEUILLE = "poiseuille"
 
 
+class MotionKind(_Kind):
+    """How red blood cells move (docs/method.md §2, moving cells)."""
+
+    STATIC = "static"
+    FLOW = "flow"
+    BROWNIAN = "brownian"
+
+
 #: The vessel kinds as the YAML spells them, in kernel-code order.
 VESSEL_KINDS: tuple[str, ...] = tuple(k.value for k in VesselKind)
 #: The flow kinds as the YAML spells them, in kernel-code order.
 FLOW_KINDS: tuple[str, ...] = tuple(k.value for k in FlowKind)
+#: The cell-motion kinds as the YAML spells them.
+MOTION_KINDS: tuple[str, ...] = tuple(k.value for k in MotionKind)
 
 #: The robot radius a: the unit of every length, and the clearance a robot centre keeps from
 #: the vessel wall, its ends and every cell.
@@ -157,14 +167,39 @@ class CellSpec:
 
 
 @dataclass(frozen=True)
+class MotionSpec:
+    """How the cells move (docs/method.md §2, moving cells), the YAML's ``rbc.motion``.
+
+    ``kind`` is one of :data:`MOTION_KINDS`: ``static`` (frozen, the default), ``flow``
+    (carried by the scene's flow and turned by half its vorticity) or ``brownian``. ``d_t``
+    (a²/τ) and ``d_r`` (1/τ) add translational and rotational diffusion to either moving kind;
+    a static cell takes neither.
+    """
+
+    kind: str = MotionKind.STATIC.value
+    d_t: float = 0.0
+    d_r: float = 0.0
+
+    @property
+    def moving(self) -> bool:
+        """False for static cells (nothing to advance)."""
+        return self.kind != MotionKind.STATIC
+
+    def as_yaml(self) -> dict:
+        return {"kind": self.kind, "d_t": self.d_t, "d_r": self.d_r}
+
+
+@dataclass(frozen=True)
 class RbcSpec:
     """Red-blood-cell population: placed (volume fraction, scale range, placement seed) or,
-    when ``cells`` is not None, listed (the YAML's ``cells`` or ``file``; nothing is placed)."""
+    when ``cells`` is not None, listed (the YAML's ``cells`` or ``file``; nothing is placed);
+    ``motion`` says how they move once placed (static by default)."""
 
     volume_fraction: float = 0.0
     scale: tuple[float, float] = (1.5, 2.0)
     seed: int = 0
     cells: Optional[tuple[CellSpec, ...]] = None
+    motion: MotionSpec = MotionSpec()
 
 
 @dataclass(frozen=True)
@@ -228,7 +263,8 @@ class SceneSpec:
     def as_yaml(self) -> dict:
         """The scene as a YAML-ready dict that :func:`parse_scene` reads back to an equal spec."""
         out: dict[str, Any] = {"vessel": self.vessel.as_yaml()}
-        if self.vessel.kind != VesselKind.FREE or self.rbc.cells is not None:
+        moving = self.rbc.motion.moving
+        if self.vessel.kind != VesselKind.FREE or self.rbc.cells is not None or moving:
             out["rbc"] = {
                 "volume_fraction": self.rbc.volume_fraction,
                 "scale": list(self.rbc.scale),
@@ -236,6 +272,8 @@ class SceneSpec:
             }
             if self.rbc.cells is not None:  # written out in full: the copy needs no cell file
                 out["rbc"]["cells"] = [c.as_record() for c in self.rbc.cells]
+            if moving:  # static cells write nothing: scene files from before stay as they were
+                out["rbc"]["motion"] = self.rbc.motion.as_yaml()
         flow: dict[str, Any] = {"kind": self.flow.kind}
         if self.flow.kind == FlowKind.UNIFORM:
             flow["velocity"] = list(self.flow.velocity)
