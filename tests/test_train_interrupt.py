@@ -28,10 +28,14 @@ def _start(tmp: Path, *extra: str) -> subprocess.Popen:
     cfg = tmp / "tiny.yaml"
     cfg.write_text(yaml.safe_dump(TINY))
     env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+    # A shell that starts the tests in the background (`make test &`) ignores SIGINT, and the
+    # child would inherit that: Python then installs no KeyboardInterrupt handler and the
+    # Ctrl-C below is lost. Restore the default so the child sees it as from a terminal.
     return subprocess.Popen(CLI + ["train", "--config", str(cfg), "--steps", "1000000",
                                    "--out", str(tmp / "run"), "--json", *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
-                            cwd=Path(__file__).resolve().parents[1], text=True)
+                            cwd=Path(__file__).resolve().parents[1], text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _checkpoint(tmp: Path) -> dict:
