@@ -26,9 +26,7 @@ from numba.extending import overload
 
 from planner.config import VESSEL_KINDS, VesselKind
 from planner.geometry.clearance_field import trilinear
-from planner.geometry.network_kernels import (  # noqa: F401  (re-exported)
-    deepest_segment, inside_network, segment_bin, segment_coords, segment_depth, segment_inside,
-    segment_section_radius)
+from planner.geometry.network_kernels import deepest_segment, inside_network
 from planner.geometry.rbc import (
     HALF_THICKNESS_PER_SCALE,
     RADIUS_PER_SCALE,

@@ -3,7 +3,7 @@
 A network's lumen is the union over its edges of round cones (the convex hull of the sphere of
 radius r_i at node i and the sphere of radius r_j at node j), each cut flat by the plane through
 an open end (a node of degree 1) perpendicular to its edge. A robot centre is feasible when
-some segment holds it 1 a deep (:func:`planner.geometry.kernels.inside_network`).
+some segment holds it 1 a deep (:func:`planner.geometry.network_kernels.inside_network`).
 
 In a segment's axial half-plane (h along the axis from end a, rho from the axis) the round
 cone of length L and half-angle θ (sin θ = (r_a − r_b) / L) is sphere a up to
@@ -40,7 +40,7 @@ from numba import njit, prange
 from planner.config import NetworkArrays
 from planner.config.network_graph import MAX_BINS, end_radius, index_bin_size
 from planner.errors import SceneError
-from planner.geometry import kernels
+from planner.geometry import kernels, network_kernels
 
 #: Most (segment, bin) candidates the bin build may test: beyond, the network is too large.
 MAX_CANDIDATES = 100_000_000
@@ -288,7 +288,7 @@ def _register(v, first, last, bin_size, counts, start, items, fill):
                 y = lo[1] + (j + 0.5) * bin_size
                 for k in range(first[e, 2], last[e, 2] + 1):
                     z = lo[2] + (k + 0.5) * bin_size
-                    if kernels.segment_depth(v, e, x, y, z) < -reach:
+                    if network_kernels.segment_depth(v, e, x, y, z) < -reach:
                         continue
                     b = (i * dims[1] + j) * dims[2] + k
                     if fill:
@@ -320,7 +320,7 @@ def _overlap_integral(v, shared, bin_size, m):
                     z = lo[2] + k * bin_size + (d + 0.5) * h
                     n = 0
                     for t in range(start[b], start[b + 1]):
-                        if kernels.segment_depth(v, items[t], x, y, z) >= 0.0:
+                        if network_kernels.segment_depth(v, items[t], x, y, z) >= 0.0:
                             n += 1
                     if n > 1:
                         total += n - 1
@@ -361,14 +361,14 @@ def _sample_weights(v, owner, points, keep):
     start, items = v.seg_bin_start, v.seg_bin_items
     for p in range(points.shape[0]):
         x, y, z = points[p, 0], points[p, 1], points[p, 2]
-        if kernels.segment_depth(v, owner[p], x, y, z) < 0.0:
+        if network_kernels.segment_depth(v, owner[p], x, y, z) < 0.0:
             keep[p] = 0.0
             continue
-        b = kernels.segment_bin(v, x, y, z)
+        b = network_kernels.segment_bin(v, x, y, z)
         n = 0
         if b >= 0:
             for t in range(start[b], start[b + 1]):
-                if kernels.segment_depth(v, items[t], x, y, z) >= 0.0:
+                if network_kernels.segment_depth(v, items[t], x, y, z) >= 0.0:
                     n += 1
         keep[p] = 1.0 if keep[p] * max(n, 1) < 1.0 else 0.0
 

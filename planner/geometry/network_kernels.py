@@ -83,22 +83,28 @@ def segment_inside(vessel, e, x, y, z, clearance):
 
 
 @njit(cache=True, inline="always")
+def cone_depth(vessel, e, h, rho2):
+    """Signed depth inside segment e's uncut round cone of a point at (h, rho²) in its frame
+    (:func:`segment_coords`), a: the exact distance to its surface, positive inside."""
+    slope, cos = vessel.seg_slope[e], vessel.seg_cos[e]
+    rho = math.sqrt(rho2)
+    k = cos * h - slope * rho
+    if k < 0.0:
+        return vessel.seg_ra[e] - math.sqrt(rho2 + h * h)
+    if k > cos * vessel.seg_len[e]:
+        dh = h - vessel.seg_len[e]
+        return vessel.seg_rb[e] - math.sqrt(rho2 + dh * dh)
+    return vessel.seg_ra[e] - (cos * rho + slope * h)
+
+
+@njit(cache=True, inline="always")
 def segment_depth(vessel, e, x, y, z):
     """Signed depth of (x, y, z) in segment e, a: the distance to the segment's surface or to
     an open end's plane, whichever is nearer, positive inside (the exact distance inside; a
     lower bound on the distance outside). 1-Lipschitz."""
     h, rho2 = segment_coords(vessel, e, x, y, z)
     length = vessel.seg_len[e]
-    slope, cos = vessel.seg_slope[e], vessel.seg_cos[e]
-    rho = math.sqrt(rho2)
-    k = cos * h - slope * rho
-    if k < 0.0:
-        depth = vessel.seg_ra[e] - math.sqrt(rho2 + h * h)
-    elif k > cos * length:
-        dh = h - length
-        depth = vessel.seg_rb[e] - math.sqrt(rho2 + dh * dh)
-    else:
-        depth = vessel.seg_ra[e] - (cos * rho + slope * h)
+    depth = cone_depth(vessel, e, h, rho2)
     if vessel.seg_open_a[e]:
         depth = min(depth, h)
     if vessel.seg_open_b[e]:

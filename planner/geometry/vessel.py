@@ -30,7 +30,7 @@ from numba import njit, prange
 
 from planner.config import NETWORK_KINDS, ROBOT_RADIUS, VesselKind, VesselSpec
 from planner.config.mesh_file import read_vessel_mesh
-from planner.geometry import kernels
+from planner.geometry import kernels, network_kernels
 from planner.geometry.clearance_field import load_or_build
 from planner.geometry.kernels import (KIND_CODES, KIND_MESH, KIND_NETWORK, MeshVesselParams,
                                       NetworkVesselParams, VesselParams)
@@ -351,4 +351,4 @@ def _inside_points(vessel, points, clearance, out):
 @njit(cache=True, parallel=True)
 def _deepest_points(vessel, points, e, depth):
     for p in prange(points.shape[0]):
-        e[p], depth[p] = kernels.deepest_segment(vessel, points[p, 0], points[p, 1], points[p, 2])
+        e[p], depth[p] = network_kernels.deepest_segment(vessel, points[p, 0], points[p, 1], points[p, 2])

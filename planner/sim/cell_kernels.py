@@ -13,9 +13,10 @@ from numba.extending import overload
 
 from planner.geometry.kernels import (KIND_FREE, KIND_STRAIGHT, field_clearance, section,
                                       struct_family)
-from planner.geometry.network_kernels import (deepest_segment, segment_bin, segment_coords,
-                                              segment_section_radius)
+from planner.geometry.network_kernels import (cone_depth, deepest_segment, segment_bin,
+                                              segment_coords)
 from planner.sim.flow import FLOW_POISEUILLE, flow_at, poiseuille_at
+from planner.sim.network_flow import segment_velocity
 
 #: Step of the central differences that give the vorticity, a: the parabolic profiles make
 #: them exact up to rounding, ~1e-16 |u| / step ≈ 1e-11 /τ for |u| ~ 100 a/τ.
@@ -26,23 +27,6 @@ VORTICITY_STEP = 1e-3
 REENTRY_NONE = 0
 REENTRY_Z = 1
 REENTRY_ENDS = 2
-
-
-@njit(cache=True, inline="always")
-def segment_velocity(max_speed, vessel, e, x, y, z):
-    """The Poiseuille velocity (ux, uy, uz), a/τ, that segment ``e``'s own parabolic profile
-    gives at (x, y, z) (:mod:`planner.sim.network_flow`), whichever segment the point lies
-    deepest in; zero beyond its wall."""
-    h, rho2 = segment_coords(vessel, e, x, y, z)
-    radius = segment_section_radius(vessel, e, h)
-    r2 = radius * radius
-    if r2 <= 0.0:
-        return 0.0, 0.0, 0.0
-    shape = 1.0 - rho2 / r2
-    if shape <= 0.0:
-        return 0.0, 0.0, 0.0
-    speed = max_speed * vessel.seg_flux[e] * (vessel.inlet_r2 / r2) * shape
-    return speed * vessel.seg_u[e, 0], speed * vessel.seg_u[e, 1], speed * vessel.seg_u[e, 2]
 
 
 def poiseuille_vorticity(max_speed, vessel, x, y, z):
@@ -133,17 +117,7 @@ def _wall_depth_family(vessel, x, y, z):
                 length = vessel.seg_len[e]
                 if (vessel.seg_open_a[e] and h < 0.0) or (vessel.seg_open_b[e] and h > length):
                     continue  # beyond this segment's open end: crossed, not inside
-                slope, cos = vessel.seg_slope[e], vessel.seg_cos[e]
-                rho = math.sqrt(rho2)
-                k = cos * h - slope * rho
-                if k < 0.0:
-                    depth = vessel.seg_ra[e] - math.sqrt(rho2 + h * h)
-                elif k > cos * length:
-                    dh = h - length
-                    depth = vessel.seg_rb[e] - math.sqrt(rho2 + dh * dh)
-                else:
-                    depth = vessel.seg_ra[e] - (cos * rho + slope * h)
-                best = max(best, depth)
+                best = max(best, cone_depth(vessel, e, h, rho2))
             return best
         return network
 

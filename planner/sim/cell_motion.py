@@ -18,7 +18,7 @@ the axis and nothing across it); elsewhere its drift across curved streamlines i
 |u| ≤ 100 a/τ and the default dt = 2e-4 τ. ω = ∇ × u by central differences of step
 :data:`VORTICITY_STEP` (exact to rounding for the parabolic profiles; zero in uniform flow). In
 a network the differences are those of the profile of the segment the centre lies deepest in
-(:func:`~planner.sim.cell_kernels.segment_velocity`), so the switch between two segments'
+(:func:`~planner.sim.network_flow.segment_velocity`), so the switch between two segments'
 profiles at a junction does not read as a vortex sheet.
 
 **brownian** — ``c ← c + sqrt(2 d_t dt) ξ`` and the same rotational update with ω = 0, so

@@ -39,6 +39,13 @@ def network_poiseuille(max_speed, vessel, x, y, z):
     e, depth = deepest_segment(vessel, x, y, z)
     if e < 0:
         return 0.0, 0.0, 0.0
+    return segment_velocity(max_speed, vessel, e, x, y, z)
+
+
+@njit(cache=True, inline="always")
+def segment_velocity(max_speed, vessel, e, x, y, z):
+    """The velocity (ux, uy, uz), a/τ, that segment ``e``'s own parabolic profile gives at
+    (x, y, z), whichever segment the point lies deepest in; zero beyond its wall."""
     h, rho2 = segment_coords(vessel, e, x, y, z)
     radius = segment_section_radius(vessel, e, h)
     r2 = radius * radius
