@@ -25,6 +25,7 @@ from numba import njit, prange
 from numba.extending import overload
 
 from planner.config import VESSEL_KINDS, VesselKind
+from planner.geometry.bins import grid_bin
 from planner.geometry.clearance_field import trilinear
 from planner.geometry.network_kernels import deepest_segment, inside_network
 from planner.geometry.rbc import (
@@ -317,13 +318,7 @@ def _inside_vessel_family(vessel, x, y, z, clearance):
 def bin_of(bins, x, y, z):
     """Index of the bin holding (x, y, z), or -1 outside the grid; ``bins`` is any struct with
     the :class:`CellBins` fields."""
-    lo, inv_bin, dims = bins.bin_lo, bins.inv_bin, bins.bin_dims
-    i = int(math.floor((x - lo[0]) * inv_bin))
-    j = int(math.floor((y - lo[1]) * inv_bin))
-    k = int(math.floor((z - lo[2]) * inv_bin))
-    if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
-        return -1
-    return (i * dims[1] + j) * dims[2] + k
+    return grid_bin(bins.bin_lo, bins.inv_bin, bins.bin_dims, x, y, z)
 
 
 @njit(cache=True, inline="always")

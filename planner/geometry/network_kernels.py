@@ -15,17 +15,13 @@ import math
 
 from numba import njit
 
+from planner.geometry.bins import grid_bin
+
 
 @njit(cache=True, inline="always")
 def segment_bin(vessel, x, y, z):
     """Index of the segment bin holding (x, y, z), or -1 outside the segment grid."""
-    lo, inv_bin, dims = vessel.seg_bin_lo, vessel.seg_inv_bin, vessel.seg_bin_dims
-    i = int(math.floor((x - lo[0]) * inv_bin))
-    j = int(math.floor((y - lo[1]) * inv_bin))
-    k = int(math.floor((z - lo[2]) * inv_bin))
-    if i < 0 or j < 0 or k < 0 or i >= dims[0] or j >= dims[1] or k >= dims[2]:
-        return -1
-    return (i * dims[1] + j) * dims[2] + k
+    return grid_bin(vessel.seg_bin_lo, vessel.seg_inv_bin, vessel.seg_bin_dims, x, y, z)
 
 
 @njit(cache=True, inline="always")

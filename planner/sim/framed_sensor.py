@@ -13,28 +13,18 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from planner.geometry.kernels import PARALLEL_MIN_ROBOTS, feasible, occupied, threads_for
+from planner.geometry.kernels import PARALLEL_MIN_ROBOTS, threads_for
 from planner.geometry.world import World
 from planner.sim.frame import frame_components
+from planner.sim.sensor import fill_image
 
 
 @njit(cache=True, parallel=True)
 def _framed_images(world, pos, ori, e1, e2, width, pixel, out, blocked_rule):
-    half = (width - 1) // 2
     for n in prange(pos.shape[0]):
-        for i in range(width):
-            a = pixel * (i - half)
-            for j in range(width):
-                b = pixel * (j - half)
-                for k in range(width):
-                    c = pixel * (k - half)
-                    x = pos[n, 0] + a * ori[n, 0] + b * e1[n, 0] + c * e2[n, 0]
-                    y = pos[n, 1] + a * ori[n, 1] + b * e1[n, 1] + c * e2[n, 1]
-                    z = pos[n, 2] + a * ori[n, 2] + b * e1[n, 2] + c * e2[n, 2]
-                    if blocked_rule:
-                        out[n, i, j, k] = 0 if feasible(world, x, y, z) else 1
-                    else:
-                        out[n, i, j, k] = 1 if occupied(world, x, y, z) else 0
+        fill_image(world, pos[n, 0], pos[n, 1], pos[n, 2], ori[n, 0], ori[n, 1], ori[n, 2],
+                   e1[n, 0], e1[n, 1], e1[n, 2], e2[n, 0], e2[n, 1], e2[n, 2], width, pixel,
+                   out, n, blocked_rule)
 
 
 def framed_images(world: World, positions: np.ndarray, p: np.ndarray, e1: np.ndarray,

@@ -40,24 +40,34 @@ DEFAULT_RULE = "cells"
 
 
 @njit(cache=True, inline="always")
-def _frame(world, pos, ori, width, pixel, out, n, blocked_rule):
-    """Sensor image of robot n into out[n]; ``blocked_rule`` selects the "feasible" rule."""
+def fill_image(world, ox, oy, oz, px, py, pz, e1x, e1y, e1z, e2x, e2y, e2z, width, pixel,
+               out, n, blocked_rule):
+    """Voxel image n into out[n]: voxel (i, j, k) centred at o + U((i-h) p + (j-h) e1 +
+    (k-h) e2), h = (W-1)/2, in the frame (p, e1, e2) given; ``blocked_rule`` selects the
+    "feasible" rule (module docstring). Shared by every frame a policy may use."""
     half = (width - 1) // 2
-    px, py, pz = ori[n, 0], ori[n, 1], ori[n, 2]
-    e1x, e1y, e2x, e2y, e2z = frame_scalar(px, py, pz)
     for i in range(width):
         a = pixel * (i - half)
         for j in range(width):
             b = pixel * (j - half)
             for k in range(width):
                 c = pixel * (k - half)
-                x = pos[n, 0] + a * px + b * e1x + c * e2x
-                y = pos[n, 1] + a * py + b * e1y + c * e2y
-                z = pos[n, 2] + a * pz + c * e2z
+                x = ox + a * px + b * e1x + c * e2x
+                y = oy + a * py + b * e1y + c * e2y
+                z = oz + a * pz + b * e1z + c * e2z
                 if blocked_rule:
                     out[n, i, j, k] = 0 if feasible(world, x, y, z) else 1
                 else:
                     out[n, i, j, k] = 1 if occupied(world, x, y, z) else 0
+
+
+@njit(cache=True, inline="always")
+def _frame(world, pos, ori, width, pixel, out, n, blocked_rule):
+    """Sensor image of robot n into out[n], in the authors' frame of its p (e1 horizontal)."""
+    px, py, pz = ori[n, 0], ori[n, 1], ori[n, 2]
+    e1x, e1y, e2x, e2y, e2z = frame_scalar(px, py, pz)
+    fill_image(world, pos[n, 0], pos[n, 1], pos[n, 2], px, py, pz, e1x, e1y, 0.0, e2x, e2y,
+               e2z, width, pixel, out, n, blocked_rule)
 
 
 @njit(cache=True, parallel=True)
