@@ -322,41 +322,45 @@ def bin_of(bins, x, y, z):
 
 
 @njit(cache=True, inline="always")
+def cell_hit(world, c, x, y, z, inflate):
+    """True when (x, y, z) lies in cell c of ``world``; ``inflate`` tests a robot centre
+    (collision)."""
+    centers, axes = world.centers, world.axes
+    rx = x - centers[c, 0]
+    ry = y - centers[c, 1]
+    rz = z - centers[c, 2]
+    d2 = rx * rx + ry * ry + rz * rz
+    if d2 > world.bound_r2[c]:
+        return False
+    h = rx * axes[c, 0] + ry * axes[c, 1] + rz * axes[c, 2]
+    s = world.scales[c]
+    rho2 = max(d2 - h * h, 0.0)
+    # Cheap rejects before the square root: too far from the axis or above the rim.
+    if inflate:
+        r_max = RADIUS_PER_SCALE * s + ROBOT_CLEARANCE
+        if rho2 >= r_max * r_max or abs(h) >= (HALF_THICKNESS_PER_SCALE * s
+                                               + THICKNESS_SLOPE * r_max + ROBOT_CLEARANCE):
+            return False
+        return abs(h) < (HALF_THICKNESS_PER_SCALE * s + THICKNESS_SLOPE * math.sqrt(rho2)
+                         + ROBOT_CLEARANCE)
+    r_max = RADIUS_PER_SCALE * s
+    if rho2 > r_max * r_max or abs(h) > RIM_HALF_THICKNESS_PER_SCALE * s:
+        return False
+    return abs(h) <= HALF_THICKNESS_PER_SCALE * s + THICKNESS_SLOPE * math.sqrt(rho2)
+
+
+@njit(cache=True, inline="always")
 def in_cells(world, x, y, z, inflate):
     """True when (x, y, z) lies in a cell; ``inflate`` tests a robot centre (collision)."""
-    centers, axes, scales, bound_r2 = world.centers, world.axes, world.scales, world.bound_r2
-    if scales.shape[0] == 0:
+    if world.scales.shape[0] == 0:
         return False
     b = bin_of(world, x, y, z)
     if b < 0:
         return False
     start, items = world.bin_start, world.bin_items
     for q in range(start[b], start[b + 1]):
-        c = items[q]
-        rx = x - centers[c, 0]
-        ry = y - centers[c, 1]
-        rz = z - centers[c, 2]
-        d2 = rx * rx + ry * ry + rz * rz
-        if d2 > bound_r2[c]:
-            continue
-        h = rx * axes[c, 0] + ry * axes[c, 1] + rz * axes[c, 2]
-        s = scales[c]
-        rho2 = max(d2 - h * h, 0.0)
-        # Cheap rejects before the square root: too far from the axis or above the rim.
-        if inflate:
-            r_max = RADIUS_PER_SCALE * s + ROBOT_CLEARANCE
-            if rho2 >= r_max * r_max or abs(h) >= (HALF_THICKNESS_PER_SCALE * s
-                                                   + THICKNESS_SLOPE * r_max + ROBOT_CLEARANCE):
-                continue
-            if abs(h) < (HALF_THICKNESS_PER_SCALE * s + THICKNESS_SLOPE * math.sqrt(rho2)
-                         + ROBOT_CLEARANCE):
-                return True
-        else:
-            r_max = RADIUS_PER_SCALE * s
-            if rho2 > r_max * r_max or abs(h) > RIM_HALF_THICKNESS_PER_SCALE * s:
-                continue
-            if abs(h) <= HALF_THICKNESS_PER_SCALE * s + THICKNESS_SLOPE * math.sqrt(rho2):
-                return True
+        if cell_hit(world, items[q], x, y, z, inflate):
+            return True
     return False
 
 
@@ -365,6 +369,18 @@ def feasible(world, x, y, z):
     """True when a robot centre at (x, y, z) keeps 1 a from the wall, the ends and every cell."""
     return (inside_vessel(world, x, y, z, ROBOT_CLEARANCE)
             and not in_cells(world, x, y, z, True))
+
+
+@njit(cache=True, inline="always")
+def feasible_listed(world, x, y, z, listed, n_listed):
+    """:func:`feasible`, also testing the cells ``listed[:n_listed]`` one by one: moving cells
+    that have left the reach of the bins they were registered in (planner.sim.moving_cells)."""
+    if not feasible(world, x, y, z):
+        return False
+    for q in range(n_listed):
+        if cell_hit(world, listed[q], x, y, z, True):
+            return False
+    return True
 
 
 @njit(cache=True, inline="always")

@@ -64,6 +64,14 @@ def _poiseuille_vorticity_family(max_speed, vessel, x, y, z):
         return network
 
     def axis(max_speed, vessel, x, y, z):
+        if vessel.kind == KIND_STRAIGHT:
+            # u = U (1 − (x² + y²)/R²) ẑ: ω = (∂u_z/∂y, −∂u_z/∂x, 0), in closed form (what the
+            # differences give up to rounding, at a seventh of the cost: this runs for every
+            # cell at every substep).
+            k = 2.0 * max_speed / (vessel.radius * vessel.radius)
+            if x * x + y * y >= vessel.radius * vessel.radius:
+                return 0.0, 0.0, 0.0
+            return -k * y, k * x, 0.0
         h = VORTICITY_STEP
         _, py, pz = poiseuille_at(max_speed, vessel, x + h, y, z)
         _, my, mz = poiseuille_at(max_speed, vessel, x - h, y, z)
@@ -174,6 +182,76 @@ def _rotate(rot, k, x, y, z):
             rot[k, 2, 0] * x + rot[k, 2, 1] * y + rot[k, 2, 2] * z)
 
 
+@njit(cache=True, inline="always")
+def cell_substep(vessel, fp, advect, reentry, x, y, z, ax, ay, az, depth, need, noise, i, s,
+                 xi_at, eta_at, dt, st, sr, ends_p, ends_n, ends_r, entry_p, entry_n,
+                 entry_ratio, rot):
+    """One substep of cell i at centre (x, y, z), axis (ax, ay, az), wall depth ``depth`` (a),
+    keeping ``need`` (a) from the wall (see the module docstring); noise row ``noise[i, s]``.
+
+    Returns the new centre, axis and depth, whether the centre moved (False: it waited; the
+    axis still turned) and whether it came back in through an end.
+    """
+    ux = uy = uz = 0.0
+    wx = wy = wz = 0.0
+    if advect:
+        ux, uy, uz = flow_at(fp, vessel, x, y, z)
+        wx, wy, wz = flow_vorticity(fp, vessel, x, y, z)
+    nx, ny, nz = x + ux * dt, y + uy * dt, z + uz * dt
+    if st > 0.0:
+        nx += st * noise[i, s, xi_at]
+        ny += st * noise[i, s, xi_at + 1]
+        nz += st * noise[i, s, xi_at + 2]
+    # The axis: half the vorticity turns it, noise in the plane perpendicular to it.
+    if sr > 0.0 or wx != 0.0 or wy != 0.0 or wz != 0.0:
+        qx = ax + 0.5 * dt * (wy * az - wz * ay)
+        qy = ay + 0.5 * dt * (wz * ax - wx * az)
+        qz = az + 0.5 * dt * (wx * ay - wy * ax)
+        if sr > 0.0:
+            ex, ey, ez = noise[i, s, eta_at], noise[i, s, eta_at + 1], noise[i, s, eta_at + 2]
+            dot = ex * ax + ey * ay + ez * az
+            qx += sr * (ex - dot * ax)
+            qy += sr * (ey - dot * ay)
+            qz += sr * (ez - dot * az)
+        inv = 1.0 / math.sqrt(qx * qx + qy * qy + qz * qz)
+        ax, ay, az = qx * inv, qy * inv, qz * inv
+    # The centre: through an end, or along the lumen, or it waits.
+    wrapped = False
+    turn = -1
+    ratio = 1.0
+    if reentry == REENTRY_Z and (nz < 0.0 or nz > vessel.length):
+        nx, ny, nz, ratio = _wrap_z(vessel, nx, ny, nz)
+        wrapped = True
+    new_depth = wall_depth(vessel, nx, ny, nz)
+    ok = new_depth >= need or new_depth >= depth
+    if not ok and reentry == REENTRY_ENDS and new_depth < 0.0:
+        turn = _exit_end(ends_p, ends_n, ends_r, nx, ny, nz, x, y, z)
+        if turn >= 0:
+            nk = ends_n[turn]
+            s_in = -((nx - ends_p[turn, 0]) * nk[0] + (ny - ends_p[turn, 1]) * nk[1]
+                     + (nz - ends_p[turn, 2]) * nk[2])  # depth past the plane, > 0
+            lx = nx - ends_p[turn, 0] + s_in * nk[0]
+            ly = ny - ends_p[turn, 1] + s_in * nk[1]
+            lz = nz - ends_p[turn, 2] + s_in * nk[2]
+            lx, ly, lz = _rotate(rot, turn, lx, ly, lz)
+            ratio = entry_ratio[turn]
+            nx = entry_p[turn, 0] + ratio * lx + s_in * entry_n[turn, 0]
+            ny = entry_p[turn, 1] + ratio * ly + s_in * entry_n[turn, 1]
+            nz = entry_p[turn, 2] + ratio * lz + s_in * entry_n[turn, 2]
+            new_depth = wall_depth(vessel, nx, ny, nz)
+            wrapped = True
+    if wrapped:
+        # The offset was scaled by the ratio of the radii, and so, nearly, the depth: hold
+        # the image to the wall rule scaled alike, so that a cell bound for a narrower end is
+        # not stopped there for good.
+        ok = new_depth >= 0.0 and new_depth >= min(need, depth) * min(ratio, 1.0)
+    if not ok:
+        return x, y, z, ax, ay, az, depth, False, False
+    if wrapped and turn >= 0:
+        ax, ay, az = _rotate(rot, turn, ax, ay, az)
+    return nx, ny, nz, ax, ay, az, new_depth, True, wrapped
+
+
 @njit(cache=True, parallel=True)
 def advance_cells(vessel, fp, advect, reentry, centers, axes, clearance, n_sub, noise, xi_at,
                    eta_at, dt, st, sr, ends_p, ends_n, ends_r, entry_p, entry_n, entry_ratio,
@@ -192,69 +270,12 @@ def advance_cells(vessel, fp, advect, reentry, centers, axes, clearance, n_sub, 
         stayed = 0
         came_in = 0
         for s in range(n_sub):
-            ux = uy = uz = 0.0
-            wx = wy = wz = 0.0
-            if advect:
-                ux, uy, uz = flow_at(fp, vessel, x, y, z)
-                wx, wy, wz = flow_vorticity(fp, vessel, x, y, z)
-            nx, ny, nz = x + ux * dt, y + uy * dt, z + uz * dt
-            if st > 0.0:
-                nx += st * noise[i, s, xi_at]
-                ny += st * noise[i, s, xi_at + 1]
-                nz += st * noise[i, s, xi_at + 2]
-            # The axis: half the vorticity turns it, noise in the plane perpendicular to it.
-            if sr > 0.0 or wx != 0.0 or wy != 0.0 or wz != 0.0:
-                qx = ax + 0.5 * dt * (wy * az - wz * ay)
-                qy = ay + 0.5 * dt * (wz * ax - wx * az)
-                qz = az + 0.5 * dt * (wx * ay - wy * ax)
-                if sr > 0.0:
-                    ex, ey, ez = noise[i, s, eta_at], noise[i, s, eta_at + 1], noise[i, s,
-                                                                                     eta_at + 2]
-                    dot = ex * ax + ey * ay + ez * az
-                    qx += sr * (ex - dot * ax)
-                    qy += sr * (ey - dot * ay)
-                    qz += sr * (ez - dot * az)
-                inv = 1.0 / math.sqrt(qx * qx + qy * qy + qz * qz)
-                ax, ay, az = qx * inv, qy * inv, qz * inv
-            # The centre: through an end, or along the lumen, or it waits.
-            wrapped = False
-            turn = -1
-            ratio = 1.0
-            if reentry == REENTRY_Z and (nz < 0.0 or nz > vessel.length):
-                nx, ny, nz, ratio = _wrap_z(vessel, nx, ny, nz)
-                wrapped = True
-            new_depth = wall_depth(vessel, nx, ny, nz)
-            ok = new_depth >= need or new_depth >= depth
-            if not ok and reentry == REENTRY_ENDS and new_depth < 0.0:
-                turn = _exit_end(ends_p, ends_n, ends_r, nx, ny, nz, x, y, z)
-                if turn >= 0:
-                    nk = ends_n[turn]
-                    s_in = -((nx - ends_p[turn, 0]) * nk[0] + (ny - ends_p[turn, 1]) * nk[1]
-                             + (nz - ends_p[turn, 2]) * nk[2])  # depth past the plane, > 0
-                    lx = nx - ends_p[turn, 0] + s_in * nk[0]
-                    ly = ny - ends_p[turn, 1] + s_in * nk[1]
-                    lz = nz - ends_p[turn, 2] + s_in * nk[2]
-                    lx, ly, lz = _rotate(rot, turn, lx, ly, lz)
-                    ratio = entry_ratio[turn]
-                    nx = entry_p[turn, 0] + ratio * lx + s_in * entry_n[turn, 0]
-                    ny = entry_p[turn, 1] + ratio * ly + s_in * entry_n[turn, 1]
-                    nz = entry_p[turn, 2] + ratio * lz + s_in * entry_n[turn, 2]
-                    new_depth = wall_depth(vessel, nx, ny, nz)
-                    wrapped = True
-            if wrapped:
-                # The offset was scaled by the ratio of the radii, and so, nearly, the depth:
-                # hold the image to the wall rule scaled alike, so that a cell bound for a
-                # narrower end is not stopped there for good.
-                ok = new_depth >= 0.0 and new_depth >= min(need, depth) * min(ratio, 1.0)
-            if ok:
-                x, y, z = nx, ny, nz
-                depth = new_depth
-                if wrapped:
-                    came_in += 1
-                    if turn >= 0:
-                        ax, ay, az = _rotate(rot, turn, ax, ay, az)
-            else:
-                stayed += 1
+            x, y, z, ax, ay, az, depth, moved, wrapped = cell_substep(
+                vessel, fp, advect, reentry, x, y, z, ax, ay, az, depth, need, noise, i, s,
+                xi_at, eta_at, dt, st, sr, ends_p, ends_n, ends_r, entry_p, entry_n,
+                entry_ratio, rot)
+            stayed += not moved
+            came_in += wrapped
         centers[i, 0], centers[i, 1], centers[i, 2] = x, y, z
         axes[i, 0], axes[i, 1], axes[i, 2] = ax, ay, az
         reentries[i] = came_in

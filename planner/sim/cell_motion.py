@@ -64,14 +64,56 @@ from planner.geometry.world import World
 from planner.sim.cell_kernels import (REENTRY_ENDS, REENTRY_NONE, REENTRY_Z, VORTICITY_STEP,
                                       advance_cells, vorticity_points, wall_depth_points_kernel)
 from planner.sim.flow import flow_params
+from planner.sim.network_flow import centreline_speeds
 
-__all__ = ["PARALLEL_MIN_CELLS", "VORTICITY_STEP", "CellMotion", "MotionCounts",
+__all__ = ["PARALLEL_MIN_CELLS", "VORTICITY_STEP", "CellMotion", "CellStepArgs", "MotionCounts",
+           "max_flow_speed",
            "flow_vorticity_points", "rotation_between", "wall_depth_points"]
 
 #: Below this many cells a step runs on the calling thread alone: 700 cells' 100 substeps take
 #: ~2 ms there, and on the shared 2-core machine the pool cost more than it saved (measured
 #: 2.4 ms on one thread, 4.9 ms on two).
 PARALLEL_MIN_CELLS = 4096
+
+
+class CellStepArgs(NamedTuple):
+    """The arguments of :func:`~planner.sim.cell_kernels.cell_substep` that one
+    :meth:`CellMotion.step` holds fixed (see there for their meaning): the vessel's and the
+    flow's kernel structs, whether cells are advected, the re-entry rule, each cell's wall
+    clearance (M,) a, the noise (M, substeps, W) with the columns of ξ and η, the substep dt
+    (τ), the noise scales and the network ends' arrays."""
+
+    vessel: object
+    flow: object
+    advect: bool
+    reentry: int
+    clearance: np.ndarray
+    noise: np.ndarray
+    xi_at: int
+    eta_at: int
+    dt: float
+    st: float
+    sr: float
+    ends_p: np.ndarray
+    ends_n: np.ndarray
+    ends_r: np.ndarray
+    entry_p: np.ndarray
+    entry_n: np.ndarray
+    entry_ratio: np.ndarray
+    rot: np.ndarray
+
+
+def max_flow_speed(flow: FlowSpec, vessel) -> float:
+    """The fastest the scene's flow runs anywhere in ``vessel`` (a :class:`Vessel`), a/τ."""
+    if flow.kind == FlowKind.UNIFORM:
+        return float(np.linalg.norm(flow.velocity))
+    if flow.kind != FlowKind.POISEUILLE:
+        return 0.0
+    if vessel.is_network:  # the narrowest section of each segment carries its fastest flow
+        length = vessel.network.fields.seg_len
+        ends = [centreline_speeds(vessel, flow.max_speed, h) for h in (0.0 * length, length)]
+        return float(np.abs(np.concatenate(ends)).max(initial=0.0))
+    return abs(float(flow.max_speed))
 
 
 class MotionCounts(NamedTuple):
@@ -232,22 +274,40 @@ class CellMotion:
         reentries = np.zeros(m, dtype=np.int64)
         if not self.moving or substeps <= 0:
             return MotionCounts(waits, reentries)
+        a = self.step_args(dt, substeps, rng)
+        with threads_for(m, PARALLEL_MIN_CELLS):
+            advance_cells(a.vessel, a.flow, a.advect, a.reentry, centers, axes, a.clearance,
+                          int(substeps), a.noise, a.xi_at, a.eta_at, a.dt, a.st, a.sr,
+                          a.ends_p, a.ends_n, a.ends_r, a.entry_p, a.entry_n, a.entry_ratio,
+                          a.rot, waits, reentries)
+        return MotionCounts(waits, reentries)
+
+    def step_args(self, dt: float, substeps: int, rng: np.random.Generator) -> "CellStepArgs":
+        """Everything the compiled cell substep (:func:`~planner.sim.cell_kernels.cell_substep`)
+        reads for ``substeps`` substeps of ``dt`` (τ), the noise drawn from ``rng`` as
+        :meth:`step` draws it."""
+        m = len(self)
         st = math.sqrt(2.0 * self.motion.d_t * dt)
         sr = math.sqrt(2.0 * self.motion.d_r * dt)
         width = 3 * (st > 0) + 3 * (sr > 0)
-        if width:
+        if width and m:
             noise = rng.standard_normal((m, substeps, width))
         else:
             noise = np.zeros((0, 0, 0))
-        xi_at, eta_at = 0, (3 if st > 0 else 0)
-        advect = self.motion.kind == MotionKind.FLOW
         e = self._ends
-        with threads_for(m, PARALLEL_MIN_CELLS):
-            advance_cells(self._vessel, self._fp, advect, self.reentry, centers, axes,
-                           self._clearance, int(substeps), noise, xi_at, eta_at, float(dt), st,
-                           sr, e.p, e.n, e.r, e.entry_p, e.entry_n, e.entry_ratio, e.rot, waits,
-                           reentries)
-        return MotionCounts(waits, reentries)
+        return CellStepArgs(self._vessel, self._fp, self.motion.kind == MotionKind.FLOW,
+                            self.reentry, self._clearance, noise, 0, 3 if st > 0 else 0,
+                            float(dt), st, sr, e.p, e.n, e.r, e.entry_p, e.entry_n,
+                            e.entry_ratio, e.rot)
+
+    def reach(self, time_tau: float, sigmas: float = 7.0) -> float:
+        """How far (a) a cell's centre goes in ``time_tau`` at most: the fastest flow times the
+        time, plus ``sigmas`` standard deviations of the diffusion's displacement (a bound
+        the index may rely on for speed, not for correctness: see planner.sim.moving_cells).
+        """
+        speed = max_flow_speed(self.flow, self.world.vessel) if self.motion.kind == \
+            MotionKind.FLOW else 0.0
+        return speed * time_tau + sigmas * math.sqrt(2.0 * self.motion.d_t * time_tau)
 
     def cells_at(self, centers: np.ndarray, axes: np.ndarray) -> Cells:
         """The cells with these centres (M, 3) and axes (M, 3) and their own scales (copies)."""

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence, Union
+from typing import Optional, Sequence, Union
 
 import numpy as np
 from numba import njit, prange
@@ -51,12 +51,19 @@ class RobotState:
         Collisions counted so far (one per reverted substep).
     time : float
         Simulated time, τ.
+    pushes : ndarray of int64, shape (N,)
+        Substeps in which a moving cell carried the robot (:mod:`planner.sim.moving_cells`).
     """
 
     positions: np.ndarray
     orientations: np.ndarray
     collisions: np.ndarray
     time: float = 0.0
+    pushes: Optional[np.ndarray] = None
+
+    def __post_init__(self) -> None:
+        if self.pushes is None:
+            self.pushes = np.zeros(len(self.positions), dtype=np.int64)
 
     @staticmethod
     def create(positions, orientations) -> "RobotState":
@@ -69,12 +76,48 @@ class RobotState:
         return RobotState(pos, ori / norm, np.zeros(len(pos), dtype=np.int64))
 
     def copy(self) -> "RobotState":
-        return RobotState(
-            self.positions.copy(), self.orientations.copy(), self.collisions.copy(), self.time
-        )
+        return RobotState(self.positions.copy(), self.orientations.copy(),
+                          self.collisions.copy(), self.time, self.pushes.copy())
 
     def __len__(self) -> int:
         return int(self.positions.shape[0])
+
+
+@njit(cache=True, inline="always")
+def propose_move(world, fp, x, y, z, px, py, pz, xi0, xi1, xi2, v_sp, dt, st):
+    """Where one substep of Eq. 1 takes a robot centre (before any collision test)."""
+    ux, uy, uz = flow_at(fp, world, x, y, z)
+    return (x + (v_sp * px + ux) * dt + st * xi0,
+            y + (v_sp * py + uy) * dt + st * xi1,
+            z + (v_sp * pz + uz) * dt + st * xi2)
+
+
+@njit(cache=True, inline="always")
+def turn_heading(px, py, pz, eta0, eta1, eta2, sr, cx, cy, cz):
+    """One substep of p: the steering increment (cx, cy, cz), then rotational noise in the
+    plane perpendicular to the current p, renormalised."""
+    dot = eta0 * px + eta1 * py + eta2 * pz
+    qx = px + cx + sr * (eta0 - dot * px)
+    qy = py + cy + sr * (eta1 - dot * py)
+    qz = pz + cz + sr * (eta2 - dot * pz)
+    inv = 1.0 / math.sqrt(qx * qx + qy * qy + qz * qz)
+    return qx * inv, qy * inv, qz * inv
+
+
+@njit(cache=True, inline="always")
+def robot_substep(world, fp, x, y, z, px, py, pz, xi0, xi1, xi2, eta0, eta1, eta2, v_sp, dt, st,
+                  sr, cx, cy, cz):
+    """One Euler–Maruyama substep of one robot (the module docstring's update) with the fixed
+    steering increment (cx, cy, cz) and the standard normals ξ, η of this substep.
+
+    Returns the new centre and p, and whether the move was reverted (a collision).
+    """
+    nx, ny, nz = propose_move(world, fp, x, y, z, px, py, pz, xi0, xi1, xi2, v_sp, dt, st)
+    hit = not feasible(world, nx, ny, nz)
+    if not hit:
+        x, y, z = nx, ny, nz
+    px, py, pz = turn_heading(px, py, pz, eta0, eta1, eta2, sr, cx, cy, cz)
+    return x, y, z, px, py, pz, hit
 
 
 @njit(cache=True, inline="always")
@@ -85,22 +128,10 @@ def _integrate(world, fp, pos, ori, xi, eta, v_sp, dt, st, sr, collisions, n, cx
     px, py, pz = ori[n, 0], ori[n, 1], ori[n, 2]
     hits = 0
     for s in range(n_sub):
-        ux, uy, uz = flow_at(fp, world, x, y, z)
-        nx = x + (v_sp * px + ux) * dt + st * xi[n, s, 0]
-        ny = y + (v_sp * py + uy) * dt + st * xi[n, s, 1]
-        nz = z + (v_sp * pz + uz) * dt + st * xi[n, s, 2]
-        if feasible(world, nx, ny, nz):
-            x, y, z = nx, ny, nz
-        else:
-            hits += 1
-        # Rotational noise in the plane perpendicular to the current p.
-        ex, ey, ez = eta[n, s, 0], eta[n, s, 1], eta[n, s, 2]
-        dot = ex * px + ey * py + ez * pz
-        qx = px + cx + sr * (ex - dot * px)
-        qy = py + cy + sr * (ey - dot * py)
-        qz = pz + cz + sr * (ez - dot * pz)
-        inv = 1.0 / math.sqrt(qx * qx + qy * qy + qz * qz)
-        px, py, pz = qx * inv, qy * inv, qz * inv
+        x, y, z, px, py, pz, hit = robot_substep(
+            world, fp, x, y, z, px, py, pz, xi[n, s, 0], xi[n, s, 1], xi[n, s, 2],
+            eta[n, s, 0], eta[n, s, 1], eta[n, s, 2], v_sp, dt, st, sr, cx, cy, cz)
+        hits += hit
     pos[n, 0], pos[n, 1], pos[n, 2] = x, y, z
     ori[n, 0], ori[n, 1], ori[n, 2] = px, py, pz
     collisions[n] = hits
@@ -132,6 +163,20 @@ def _advance_turns(world, fp, pos, ori, turns, xi, eta, v_sp, w_max, dt, st, sr,
         _integrate(world, fp, pos, ori, xi, eta, v_sp, dt, st, sr, collisions, n, cx, cy, cz)
 
 
+@njit(cache=True)
+def turns_from_actions(ori, actions):
+    """World-frame turn vectors w1 e1 + w2 e2 (N, 3) of actions (N, 2) in the authors' frame of
+    each p (N, 3), as :func:`planner.sim.dynamics.Simulator.step` steers."""
+    out = np.empty((ori.shape[0], 3))
+    for n in range(ori.shape[0]):
+        e1x, e1y, e2x, e2y, e2z = frame_scalar(ori[n, 0], ori[n, 1], ori[n, 2])
+        w1, w2 = actions[n, 0], actions[n, 1]
+        out[n, 0] = w1 * e1x + w2 * e2x
+        out[n, 1] = w1 * e1y + w2 * e2y
+        out[n, 2] = w2 * e2z
+    return out
+
+
 class Simulator:
     """Steps N robots in one world, all with the same robot parameters and flow.
 
@@ -140,10 +185,21 @@ class Simulator:
     world : World
     robot : RobotSpec
     flow : FlowSpec
+    cells : MovingCells, optional
+        Cells that move (:mod:`planner.sim.moving_cells`): every step then moves them with
+        the robots, substep by substep, and :attr:`world` becomes the snapshot of the cells
+        after it. Without, the world's cells stand still.
+
+    Attributes
+    ----------
+    world : World
+        The world now (with moving cells, a new snapshot after every step).
     """
 
-    def __init__(self, world: World, robot: RobotSpec, flow: FlowSpec | None = None):
-        self.world = world
+    def __init__(self, world: World, robot: RobotSpec, flow: FlowSpec | None = None,
+                 cells=None):
+        self.cells = cells
+        self.world = cells.world if cells is not None else world
         self.robot = robot
         self.flow = flow if flow is not None else FlowSpec()
         self._fp = flow_params(self.flow)
@@ -191,6 +247,8 @@ class Simulator:
         """
         n = len(state)
         act = np.clip(np.asarray(actions, dtype=np.float64).reshape(n, 2), -1.0, 1.0)
+        if self.cells is not None:
+            return self._run_among_cells(turns_from_actions(state.orientations, act), state, rng)
         return self._run(_advance, state, act, rng)
 
     def step_turns(self, state: RobotState, turns: np.ndarray, rng: RandomSource) -> np.ndarray:
@@ -214,7 +272,22 @@ class Simulator:
         """
         n = len(state)
         t = np.asarray(turns, dtype=np.float64).reshape(n, 3)
+        if self.cells is not None:
+            return self._run_among_cells(t, state, rng)
         return self._run(_advance_turns, state, t, rng)
+
+    def _run_among_cells(self, turns: np.ndarray, state: RobotState, rng: RandomSource):
+        xi, eta = self.draw_noise(len(state), rng)
+        counts = self.cells.advance(
+            self._fp, state.positions, state.orientations, turns, np.ascontiguousarray(xi),
+            np.ascontiguousarray(eta), self.robot.v_sp, self.robot.w_max, self.dt, self._st,
+            self._sr)
+        self.world = self.cells.world
+        state.collisions += counts.collisions
+        state.pushes += counts.pushes
+        state.time += self.robot.control_dt
+        self.last_counts = counts
+        return counts.collisions
 
     def _run(self, kernel, state: RobotState, steer: np.ndarray, rng: RandomSource):
         n = len(state)

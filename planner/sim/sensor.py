@@ -109,7 +109,8 @@ class Sensor:
         """Half the sensor's extent, U W / 2, a: the distance the goal input saturates at."""
         return 0.5 * self.width * self.pixel
 
-    def images(self, positions: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    def images(self, positions: np.ndarray, directions: np.ndarray,
+               world: World | None = None) -> np.ndarray:
         """Sensor frames of N robots.
 
         Parameters
@@ -117,6 +118,9 @@ class Sensor:
         positions : ndarray, shape (N, 3)
         directions : ndarray, shape (N, 3)
             Unit vectors that define each frame (p, or p_f under flow mapping).
+        world : World, optional
+            The world to look at, when it is not the one given at construction (moving
+            cells: the simulator's snapshot of this step).
 
         Returns
         -------
@@ -126,7 +130,7 @@ class Sensor:
         ori = np.ascontiguousarray(np.asarray(directions, dtype=np.float64).reshape(-1, 3))
         out = np.empty((len(pos), self.width, self.width, self.width), dtype=np.uint8)
         with threads_for(len(pos), PARALLEL_MIN_ROBOTS):
-            _images(self.world.kernel_args(), pos, ori, self.width, self.pixel, out,
+            _images((world or self.world).kernel_args(), pos, ori, self.width, self.pixel, out,
                     self.rule == "feasible")
         return out
 
