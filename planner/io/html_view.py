@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planner.io.moving_cells import cells_near, record_cells
 from planner.io.pictures import view_points
 
 #: Cells whose centre lies within this distance of the route (path or trajectory) are drawn, a.
@@ -45,33 +46,6 @@ def _xyz(points: np.ndarray) -> dict:
     """Display-order (z, x, y) columns of world points (N, 3) as plotly x, y, z."""
     p = _f32(view_points(np.asarray(points, dtype=float).reshape(-1, 3)))
     return {"x": p[:, 0], "y": p[:, 1], "z": p[:, 2]}
-
-
-def cells_near(centers: np.ndarray, route: np.ndarray, radius: float = CELL_RADIUS) -> np.ndarray:
-    """Indices of the cells whose centre comes within ``radius`` (a) of any route point.
-
-    Parameters
-    ----------
-    centers : ndarray, shape (M, 3) or (F, M, 3)
-        Cell centres, a; with a leading frame axis, a cell is kept if it is near the route
-        in any frame.
-    route : ndarray, shape (N, 3)
-        Points of the route (path and trajectory), a.
-
-    Returns
-    -------
-    ndarray of int, shape (K,)
-    """
-    from scipy.spatial import cKDTree
-
-    centers = np.asarray(centers, dtype=float)
-    route = np.asarray(route, dtype=float).reshape(-1, 3)
-    n_cells = centers.shape[-2] if centers.ndim >= 2 else 0
-    if n_cells == 0 or len(route) == 0:
-        return np.zeros(0, dtype=int)
-    d, _ = cKDTree(route).query(centers.reshape(-1, 3), k=1)
-    near = (d.reshape(-1, n_cells) <= radius).any(axis=0)
-    return np.nonzero(near)[0]
 
 
 def _vessel_traces(vessel) -> list:
@@ -364,10 +338,17 @@ def write_html_view(path: str | Path, world, path_points, trajectory, times, sta
 
 
 def write_run_view(path: str | Path, world, result, title: str = "") -> None:
-    """:func:`write_html_view` for a :class:`~planner.hierarchy.RunResult` (``plan --out``)."""
+    """:func:`write_html_view` for a :class:`~planner.hierarchy.RunResult` (``plan --out``).
+
+    ``world`` is the world at the start; where cells move, the record's cells at every row
+    move with the slider.
+    """
     rec = result.record.arrays()
+    moving = record_cells(result.record, len(world.cells))
+    centers, axes = (None, None) if moving is None else moving
     write_html_view(path, world, result.plan.path, rec["position"], rec["t"],
                     rec["position"][0], result.plan.target,
+                    cells_over_time=centers, cell_axes_over_time=axes,
                     title=title or f"{result.controller} controller: "
                     f"{'reached' if result.reached else 'did not reach'} the target in "
                     f"{result.steps} steps")

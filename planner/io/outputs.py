@@ -1,6 +1,7 @@
 """What a run leaves in its output folder: trajectory and path CSVs, a summary JSON, a
-picture, a GLB scene and (optionally) a movie. Written into a staging folder and moved into
-place only when all succeeded, so a failed run leaves nothing half-written."""
+picture, a GLB scene, (optionally) a movie and, where cells move, their centres and axes at
+every step (``cells.csv``). Written into a staging folder and moved into place only when all
+succeeded, so a failed run leaves nothing half-written."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from typing import Optional
 
 import numpy as np
 
+from planner.io.moving_cells import record_cells, write_cells
 from planner.util.atomic import staged_directory
 
 TRAJECTORY_COLUMNS = ["step", "t", "x", "y", "z", "px", "py", "pz", "w1", "w2", "proxy_x",
@@ -87,7 +89,12 @@ def write_glb(path: Path, world, plan, trajectory: np.ndarray) -> None:
 
 def write_run_outputs(out_dir: Path, world, result, summary: dict, v_sp: float,
                       movie: bool = False, picture: bool = True) -> dict[str, str]:
-    """Write every output of a run into ``out_dir``; returns name → final path."""
+    """Write every output of a run into ``out_dir``; returns name → final path.
+
+    ``world`` is the world at the start. Where cells move (the record carries their centres
+    and axes per row), ``cells.csv`` (key ``"cells"``) holds them at every control step, the
+    steps of ``trajectory.csv``, and the pictures and the view show them moving.
+    """
     from planner.io.html_view import write_run_view
     from planner.io.pictures import movie_run, plot_run
 
@@ -99,10 +106,15 @@ def write_run_outputs(out_dir: Path, world, result, summary: dict, v_sp: float,
         names["view"] = "view.html"
     if movie:
         names["movie"] = "movie.gif"
+    moving = record_cells(result.record, len(world.cells))
+    if moving is not None:
+        names["cells"] = "cells.csv"
     outputs = {k: str(out_dir / v) for k, v in names.items()}
     with staged_directory(out_dir) as stage:
         write_trajectory(stage / names["trajectory"], result.record)
         write_paths(stage / names["path"], result.plan)
+        if moving is not None:
+            write_cells(stage / names["cells"], *moving, world.cells.scales)
         write_glb(stage / names["scene"], world, result.plan, result.record.arrays()["position"])
         if picture:
             plot_run(world, result, stage / names["picture"], v_sp)
