@@ -66,8 +66,10 @@ GLOBAL_MAP_OPTION = typer.Option("cells", "--global-map", help="What the global 
                                  "imaged; the robot still collides with them and meets them "
                                  "only through its sensor).")
 REPLAN_EVERY_OPTION = typer.Option(None, "--replan-every", help="Also re-plan from the robot's "
-                                   "position every N control steps (default 0 with static "
-                                   "cells: only when the robot stalls or strays).")
+                                   "position every N control steps (0: only when it stalls or "
+                                   "strays). Default: 10 when the cells move (rbc.motion) and "
+                                   "--global-map is cells, so the path goes round the cells "
+                                   "where they are now; 0 otherwise.")
 
 
 def check_executor(backend: Optional[str], workers: Optional[int],
@@ -111,10 +113,11 @@ def check_global_map(global_map: str) -> None:
         fail(f"--global-map: expected {' or '.join(GLOBAL_MAPS)} (got {global_map!r})")
 
 
-def replan_steps(replan_every: Optional[int]) -> int:
-    """``--replan-every`` as the loop stores it (the default is 0 while cells are static)."""
+def replan_steps(replan_every: Optional[int]) -> Optional[int]:
+    """``--replan-every`` as the loop stores it (None: the loop's default, 10 among moving
+    cells that the global layer knows, else 0)."""
     if replan_every is None:
-        return 0
+        return None
     if replan_every < 0:
         fail(f"--replan-every: must be >= 0 (got {replan_every})")
     return int(replan_every)

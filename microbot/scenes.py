@@ -24,15 +24,15 @@ def scene_with_overrides(
 
 
 def refuse_moving_cells(spec: SceneSpec, command: str) -> None:
-    """Moving cells (``rbc.motion``) are read and their motion is modelled
-    (:mod:`planner.sim.cell_motion`), but the robot's simulation does not move them yet: a run
-    that would quietly freeze them is refused instead."""
+    """``plan`` and ``simulate`` fly among moving cells (``rbc.motion``); the survey's tour and
+    the Fig. 6 study assume a map that stands still, so a run that would quietly freeze the
+    cells is refused instead."""
     from microbot.common import fail
 
     if spec.rbc.motion.kind != "static":
-        fail(f"rbc.motion.kind: {command} does not simulate moving cells yet (the cells' own "
-             f"motion is modelled, the robot among them is not); use kind: static, or "
-             f"`microbot scene` and `shortest-path` for a snapshot")
+        fail(f"rbc.motion.kind: {command} needs cells that stand still (its tour is planned "
+             f"once on a still map); use kind: static, or `microbot plan` and `simulate`, "
+             f"which move the cells with the robot")
 
 
 def build_world(spec: SceneSpec, as_json: bool = False) -> World:

@@ -36,10 +36,13 @@ from planner.errors import PlanningError
 from planner.geometry.placement import random_unit_vectors
 from planner.geometry.world import World
 from planner.global_planner.planner import GlobalPlan, GlobalPlanner
+from planner.global_planner.replanning import Replanner
 from planner.global_planner.waypoints import ProxyWaypoints
 from planner.local.controllers import make_controller
 from planner.local.policy_io import Policy
+from planner.sim.cell_motion import CellMotion
 from planner.sim.dynamics import RobotState, Simulator
+from planner.sim.moving_cells import CELL_STREAM, MovingCells
 
 #: Success: within this distance of the final target, a (docs/method.md §8).
 SUCCESS_RADIUS = 2.0
@@ -76,10 +79,23 @@ class LoopConfig:
     """What the global layer knows (docs/method.md §6): ``cells`` (the paper's setting) plans
     around every cell; ``vessel`` plans on the vessel alone, as if the cells were never
     imaged. The ``sight`` test is judged by the same map."""
-    replan_every: int = 0
+    replan_every: Optional[int] = None
     """Also re-plan from the robot's position every this many control steps (0: only when it
-    stalls or strays). With static cells and ``global_map: cells`` a periodic re-plan walks
-    the same distance field, so it mostly re-draws the same guide."""
+    stalls or strays; None, the default: 10 when cells move and the global layer knows them,
+    else 0). With static cells and ``global_map: cells`` a periodic re-plan walks the same
+    distance field, so it mostly re-draws the same guide; among moving cells it re-plans
+    around the cells where they are now (:class:`~planner.global_planner.replanning.Replanner`)."""
+    replan_window: float = 40.0
+    """Among moving cells: radius of the re-planner's windowed search about the robot, a."""
+    full_replan_every: int = 10
+    """Among moving cells: a full search every this many re-plans (the windowed ones between
+    use its distance field beyond the window)."""
+
+    def replan_period(self, moving: bool) -> int:
+        """Control steps between periodic re-plans (0: none)."""
+        if self.replan_every is not None:
+            return int(self.replan_every)
+        return MOVING_REPLAN_EVERY if moving and self.global_map == "cells" else 0
 
     def known_world(self, world: World) -> World:
         """The world the global layer plans in: ``world`` itself, or its vessel alone."""
@@ -88,20 +104,27 @@ class LoopConfig:
                              f"(got {self.global_map!r})")
         return world if self.global_map == "cells" else world.vessel_only
 
-    def proxies(self, world: World, guide) -> ProxyWaypoints:
+    def proxies(self, world: World, guide, sight=None) -> ProxyWaypoints:
         """The proxy-target generator along ``guide`` under this configuration.
 
         ``world`` is the real world (the ``sight`` test looks at :meth:`known_world` of it);
-        ``guide`` is a :class:`GlobalPlan` (its guide is followed) or a path, shape (K, 3), a.
+        ``guide`` is a :class:`GlobalPlan` (its guide is followed) or a path, shape (K, 3), a;
+        ``sight`` replaces the ``sight`` test (points (..., 3) -> clear), e.g. one that looks
+        at the cells where they are now.
         """
         if self.proxy not in PROXY_RULES:
             raise ValueError(f"proxy must be one of {', '.join(PROXY_RULES)} "
                              f"(got {self.proxy!r})")
-        clear = self.known_world(world).feasible if self.proxy == "sight" else None
+        clear = None
+        if self.proxy == "sight":
+            clear = self.known_world(world).feasible if sight is None else sight
         if isinstance(guide, GlobalPlan):
             return guide.waypoints(self.lookahead, clear=clear)
         return ProxyWaypoints(guide, self.lookahead, clear=clear)
 
+
+#: Periodic re-plan among moving cells when ``--replan-every`` is not given (docs/method.md §6).
+MOVING_REPLAN_EVERY = 10
 
 #: Proxy-target rules of :class:`LoopConfig`.
 PROXY_RULES = ("sight", "lookahead")
@@ -121,6 +144,11 @@ class RunRecord:
     distance: list = field(default_factory=list)
     collisions: list = field(default_factory=list)
     replans: list = field(default_factory=list)
+    cell_centers: list = field(default_factory=list)
+    """Row k: the cell centres (M, 3), a, after control step k — only when cells move (empty
+    otherwise); the scales are those of the world's cells."""
+    cell_axes: list = field(default_factory=list)
+    """Row k: the unit cell axes (M, 3) after control step k, only when cells move."""
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in vars(self).items()}
@@ -200,6 +228,10 @@ class Flight:
         Keep the per-step :class:`RunRecord`.
     on_step : callable, optional
         Called with the total step count after every control step.
+    motion : CellMotion, optional
+        How the cells move (:mod:`planner.sim.cell_motion`); absent or static: they stand
+        still. Moving cells draw their noise from their own stream of ``seed``, so the same
+        seed moves them alike under every controller (until a robot holds one back).
 
     Attributes
     ----------
@@ -212,7 +244,9 @@ class Flight:
     turned : float
         Sum over control steps of the angle between the headings before and after, rad.
     pushes : int
-        Times a moving cell carried the robot (always 0: the cells are static).
+        Substeps in which a moving cell carried the robot.
+    moving : bool
+        Whether the cells move.
     record : RunRecord or None
         Row k is after control step k; row 0 the start (written by the first :meth:`follow`).
     """
@@ -220,10 +254,16 @@ class Flight:
     def __init__(self, world: World, scene: SceneSpec, start, controller: str = "policy",
                  policy: Optional[Policy] = None, seed: int = 0,
                  loop: Optional[LoopConfig] = None, record: bool = True,
-                 on_step: Optional[Callable[[int], None]] = None):
+                 on_step: Optional[Callable[[int], None]] = None,
+                 motion: Optional[CellMotion] = None):
         self.loop = loop or LoopConfig()
         self.controller = controller
-        self.sim = Simulator(world, scene.robot, scene.flow)
+        self.moving = motion is not None and motion.moving
+        cells = None
+        if self.moving:
+            cells = MovingCells(motion, scene.robot.control_dt,
+                                np.random.default_rng([seed, CELL_STREAM]))
+        self.sim = Simulator(world, scene.robot, scene.flow, cells=cells)
         self.ctrl = make_controller(controller, self.sim, policy)
         self.rng = np.random.default_rng(seed)
         self.state = RobotState.create(np.asarray(start, dtype=float).reshape(3)[None],
@@ -236,6 +276,15 @@ class Flight:
         self.turned = 0.0
         self.pushes = 0
         self.proxy = self.position.copy()
+
+    @property
+    def world(self) -> World:
+        """The world now: with moving cells, the snapshot after the last step."""
+        return self.sim.world
+
+    def sight(self, points: np.ndarray) -> np.ndarray:
+        """Whether robot centres would be feasible among the cells where they are now."""
+        return self.sim.world.feasible(points)
 
     @property
     def turn_per_step(self) -> Optional[float]:
@@ -263,6 +312,9 @@ class Flight:
         rec.distance.append(self.distance(target))
         rec.collisions.append(int(self.state.collisions[0]))
         rec.replans.append(bool(replanned))
+        if self.moving:
+            rec.cell_centers.append(self.sim.cells.centers.copy())
+            rec.cell_axes.append(self.sim.cells.axes.copy())
 
     def start_record(self, target) -> None:
         """Write row 0 (the start, zero action, distance to ``target``) if nothing is
@@ -298,6 +350,7 @@ class Flight:
         """
         target = np.asarray(target, dtype=float).reshape(3)
         loop = self.loop
+        every = loop.replan_period(self.moving)
         self.proxy = waypoints.update(self.position)
         self.start_record(target)
         arrived = self.steps if self.distance(target) <= radius else None
@@ -308,6 +361,7 @@ class Flight:
             action = self.ctrl.act(self.state.positions, self.state.orientations,
                                    self.proxy[None])
             self.sim.step(self.state, action, self.rng)
+            self.pushes = int(self.state.pushes[0])
             self.steps += 1
             self.travelled += float(np.linalg.norm(self.position - before))
             cos = float(np.dot(heading, self.state.orientations[0]))
@@ -318,7 +372,7 @@ class Flight:
             replanned = False
             if not inside or hold:
                 self.proxy = waypoints.update(self.position)
-                periodic = loop.replan_every > 0 and self.steps % loop.replan_every == 0
+                periodic = every > 0 and self.steps % every == 0
                 if arrived is None and (periodic
                                         or waypoints.stalled(loop.stall_steps, loop.stall_advance)
                                         or waypoints.strayed(loop.stray_distance)):
@@ -346,8 +400,15 @@ def run_hierarchical(
     plan: Optional[GlobalPlan] = None,
     record: bool = True,
     on_step: Optional[Callable[[int], None]] = None,
+    vessel_planner: Optional[GlobalPlanner] = None,
 ) -> RunResult:
     """Fly one robot from ``scene.start`` to ``scene.target``.
+
+    When the scene's cells move (``rbc.motion``) they move with the robot, and with
+    ``global_map: cells`` the loop re-plans around them where they are now (every
+    :meth:`LoopConfig.replan_period` steps and when the robot stalls or strays) on a
+    :class:`~planner.global_planner.replanning.Replanner`; the ``sight`` test looks at them
+    where they are now. The plan's lengths are those of the cells at the start.
 
     Parameters
     ----------
@@ -369,6 +430,9 @@ def run_hierarchical(
         Keep the per-step record (for files and pictures).
     on_step : callable, optional
         Called with the step number after every control step (progress bars).
+    vessel_planner : GlobalPlanner, optional
+        Among moving cells: a planner on the vessel alone (``world.vessel_only``) for the
+        re-planner to reuse (evaluation runs every seed on one).
 
     Raises
     ------
@@ -376,6 +440,7 @@ def run_hierarchical(
         Infeasible or unreachable target, start far from the lattice, lattice too large.
     """
     loop = loop or LoopConfig()
+    motion = CellMotion.from_scene(scene, world) if scene.rbc.motion.moving else None
     if plan is None:
         if planner is None:
             planner = GlobalPlanner.build(loop.known_world(world), loop.spacing,
@@ -384,8 +449,19 @@ def run_hierarchical(
     target = np.asarray(scene.target, dtype=float)
     start = plan.start_snap.point if plan.start_snap.feasible else plan.lattice_path[0]
     flight = Flight(world, scene, start, controller, policy, seed=seed, loop=loop,
-                    record=record, on_step=on_step)
-    arrived = flight.follow(loop.proxies(world, plan), target, plan.replan,
+                    record=record, on_step=on_step, motion=motion)
+    replan, sight = plan.replan, None
+    if flight.moving and loop.global_map == "cells":
+        replanner = Replanner(world, scene.target, loop.spacing, window=loop.replan_window,
+                              full_every=loop.full_replan_every,
+                              endpoints=(scene.start, scene.target), planner=vessel_planner)
+
+        def replan(position: np.ndarray) -> np.ndarray:
+            now = flight.world
+            return replanner.replan(position, cells=now.cells, world=now)
+
+        sight = flight.sight
+    arrived = flight.follow(loop.proxies(world, plan, sight=sight), target, replan,
                             loop.success_radius, loop.max_steps)
     reached = arrived is not None
     steps = flight.steps

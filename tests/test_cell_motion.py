@@ -380,9 +380,9 @@ def test_from_scene_and_the_cost_of_700_cells():
     assert min(times) < 0.05  # a few ms on the 2-core machine; loose for a loaded one
 
 
-def test_commands_that_fly_the_robot_refuse_moving_cells_until_they_simulate_them(tmp_path):
-    # The cells' motion is modelled, the robot among moving cells is not yet: plan, simulate
-    # and survey say so instead of quietly freezing the cells; scene shows the snapshot.
+def test_plan_and_simulate_fly_among_moving_cells_and_survey_refuses_them(tmp_path):
+    # plan and simulate move the cells with the robot; the survey (a tour of a still map)
+    # says it does not, instead of quietly freezing the cells; scene shows the snapshot.
     import json as _json
 
     from typer.testing import CliRunner
@@ -394,9 +394,12 @@ def test_commands_that_fly_the_robot_refuse_moving_cells_until_they_simulate_the
                     "rbc: {volume_fraction: 0.05, motion: {kind: flow}}\n"
                     "flow: {kind: poiseuille, max_speed: 30}\n")
     runner = CliRunner()
-    for args in (["plan"], ["simulate", "--steps", "2"], ["survey"]):
+    for args in (["survey"],):
         res = runner.invoke(app, [*args, "--vessel", str(path), "--json"])
         assert res.exit_code == 2 and res.stdout == "", (args, res.output)
         assert "rbc.motion.kind" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    for args in (["plan", "--controller", "greedy"], ["simulate", "--steps", "2"]):
+        res = runner.invoke(app, [*args, "--vessel", str(path), "--json"])
+        assert res.exit_code == 0, (args, res.output)
     res = runner.invoke(app, ["scene", "--vessel", str(path), "--json"])
     assert res.exit_code == 0 and _json.loads(res.stdout)["rbc_count"] > 0

@@ -12,7 +12,7 @@ from microbot.common import (CONTROLLER_OPTION, GLOBAL_MAP_OPTION, JSON_HELP, LO
                         SEED_OPTION, SPACING_OPTION, VESSEL_HELP, check_flight,
                         check_global_map, check_positive, check_proxy, check_writable_dir,
                         command, emit, fail, out, parse_vector, progress, replan_steps)
-from microbot.scenes import build_world, refuse_moving_cells, scene_with_overrides
+from microbot.scenes import build_world, scene_with_overrides
 
 
 @command
@@ -59,7 +59,6 @@ def plan(
     check_writable_dir(out_dir)
     spec = scene_with_overrides(vessel, parse_vector(start, "--start"),
                                 parse_vector(target, "--target"))
-    refuse_moving_cells(spec, "plan")
     policy = None
     if controller == "policy":
         from planner.local.policy_io import load_policy

@@ -11,7 +11,7 @@ import typer
 
 from microbot.common import (JSON_HELP, VESSEL_HELP, check_writable_file, command, emit, fail, out,
                         parse_vector, progress)
-from microbot.scenes import build_world, refuse_moving_cells, scene_with_overrides
+from microbot.scenes import build_world, scene_with_overrides
 
 CSV_COLUMNS = ["robot", "step", "t", "x", "y", "z", "px", "py", "pz", "collisions"]
 
@@ -42,6 +42,7 @@ def simulate(
     The CSV columns are robot, step, t, x, y, z, px, py, pz, collisions (collisions so far).
     """
     from planner.sim.dynamics import RobotState, Simulator, spawn_generators
+    from planner.sim.moving_cells import moving_cells_for
 
     if steps < 0:
         fail(f"--steps: must be >= 0 (got {steps})")
@@ -54,7 +55,6 @@ def simulate(
         fail(f"--actions: w1 and w2 must lie in [-1, 1] (got {actions})")
     check_writable_file(csv_path, "--out")
     spec = scene_with_overrides(vessel, start=parse_vector(start, "--start"))
-    refuse_moving_cells(spec, "simulate")
     p0 = parse_vector(orientation, "--orientation")
     if p0 is not None and np.linalg.norm(p0) == 0:
         fail("--orientation: must be a non-zero vector")
@@ -64,7 +64,8 @@ def simulate(
         fail(f"start {tuple(spec.start)} is {reason}")
     if p0 is None:
         p0 = world.vessel.default_heading(spec.start)
-    sim = Simulator(world, spec.robot, spec.flow)
+    # Moving cells (rbc.motion) move with the robots, from the run's own cell stream.
+    sim = Simulator(world, spec.robot, spec.flow, cells=moving_cells_for(spec, world, seed))
     state = RobotState.create(np.tile(spec.start, (robots, 1)), np.tile(p0, (robots, 1)))
     rngs = spawn_generators(seed, robots)
     act = np.tile(w, (robots, 1))

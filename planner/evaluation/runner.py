@@ -29,7 +29,7 @@ def cached_policy(path: Optional[str]):
 
 def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = None,
              spacing: float = 1.0, proxy: str = "sight", global_map: str = "cells",
-             replan_every: int = 0) -> list[dict]:
+             replan_every: Optional[int] = None) -> list[dict]:
     """Rows (one per controller) of one case. A pure function of its arguments.
 
     ``proxy``, ``global_map`` and ``replan_every`` are those of
@@ -45,11 +45,16 @@ def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = No
     planner = GlobalPlanner.build(loop.known_world(world), spacing,
                                   endpoints=(case.scene.start, case.scene.target))
     plan = planner.plan(case.scene.start, case.scene.target, guide=True)
+    # Among moving cells the re-planner's lattice is the vessel's alone: one for all controllers.
+    vessel_planner = None
+    if case.scene.rbc.motion.moving and loop.global_map == "cells":
+        vessel_planner = GlobalPlanner.build(world.vessel_only, spacing,
+                                             endpoints=(case.scene.start, case.scene.target))
     rows = []
     for name in controllers:
         policy = cached_policy(model) if name == "policy" else None
         result = run_hierarchical(world, case.scene, name, policy, seed=case.seed, loop=loop,
-                                  plan=plan, record=False)
+                                  plan=plan, record=False, vessel_planner=vessel_planner)
         rows.append({"suite": case.suite, "config": case.config, "group": group_of(case),
                      "seed": case.seed, **result.summary(), "global_map": loop.global_map,
                      "proxy": loop.proxy})
@@ -61,7 +66,7 @@ def evaluate_cases(cases: Iterable[Case], controllers: tuple[str, ...],
                    on_result: Optional[Callable[[list[dict]], None]] = None,
                    backend: str = "serial", workers: Optional[int] = None,
                    ray_address: Optional[str] = None, proxy: str = "sight",
-                   global_map: str = "cells", replan_every: int = 0) -> list[dict]:
+                   global_map: str = "cells", replan_every: Optional[int] = None) -> list[dict]:
     """All rows of all cases, in case order, whichever backend runs them (arguments as
     :func:`run_case`)."""
     from planner.evaluation.executors import run_jobs

@@ -25,6 +25,7 @@ import numpy as np
 
 from planner.config import (CellSpec, FlowKind, FlowSpec, RbcSpec, RobotSpec, SceneSpec,
                             VesselSpec, default_endpoints, load_scene)
+from planner.config.specs import MotionKind, MotionSpec
 
 FREE_TARGETS = [tuple(30.0 * np.array(s)) for s in itertools.product((1, -1), repeat=3)]
 #: occluded: start-to-target distance and the blocking cell's scale (docs/method.md §8).
@@ -56,7 +57,8 @@ class Suite:
     """A named family of configurations, each run ``runs`` times by default.
 
     ``configs`` holds ``(name, make)`` pairs, ``make(i)`` the scene of run i, or
-    ``(name, make, budget)`` where one configuration has its own step budget.
+    ``(name, make, budget)`` where one configuration has its own step budget, or
+    ``(name, make, budget, global_map)`` where it has its own global map too.
     ``global_map`` and ``proxy`` are the suite's own settings (None: the caller's).
     """
 
@@ -70,10 +72,11 @@ class Suite:
 
     def cases(self, runs: Optional[int] = None) -> Iterator[Case]:
         n = self.default_runs if runs is None else runs
-        for config_name, make, *budget in self.configs:
+        for config_name, make, *more in self.configs:
+            budget = more[0] if more else self.budget
+            global_map = more[1] if len(more) > 1 else self.global_map
             for i in range(n):
-                yield Case(self.name, config_name, i, make(i),
-                           budget[0] if budget else self.budget, self.global_map, self.proxy)
+                yield Case(self.name, config_name, i, make(i), budget, global_map, self.proxy)
 
 
 def _robot(**kw) -> RobotSpec:
@@ -100,11 +103,14 @@ def _free_configs(robot=None, flow_speed=None, label=""):
     return tuple(configs)
 
 
-def _vessel_config(vessel: VesselSpec, fraction: float, flow: Optional[FlowSpec] = None):
+def _vessel_config(vessel: VesselSpec, fraction: float, flow: Optional[FlowSpec] = None,
+                   motion: Optional[MotionSpec] = None):
     start, target = default_endpoints(vessel)
 
     def make(i: int) -> SceneSpec:
         rbc = RbcSpec(fraction, RbcSpec().scale, 1000 + i) if fraction > 0 else RbcSpec()
+        if motion is not None:
+            rbc = replace(rbc, motion=motion)
         return SceneSpec(vessel=vessel, rbc=rbc, flow=flow or FlowSpec(), start=start,
                          target=target)
     return make
@@ -162,6 +168,28 @@ def _vessel_flow():
     return tuple(out)
 
 
+#: moving: cells carried by Poiseuille flow (docs/method.md §8), (vessel, max_speed a/τ) pairs.
+MOVING_BUDGET = 600
+MOVING_FRACTION = 0.10
+
+
+def _moving():
+    """Straight R 25 L 300 with the flow along +z (max_speed 50, with the robot) and against
+    it (−30), curved r1 15 with 30; each under both global maps (``cells`` re-plans round the
+    cells where they are now, ``vessel`` never sees them)."""
+    cases = ((VesselSpec("straight", radius=25, length=300), "R25", 50.0),
+             (VesselSpec("straight", radius=25, length=300), "R25", -30.0),
+             (VesselSpec("curved", length=500, r1=15), "r1-15", 30.0))
+    configs = []
+    for vessel, label, speed in cases:
+        flow = FlowSpec(kind=FlowKind.POISEUILLE, max_speed=speed)
+        make = _vessel_config(vessel, MOVING_FRACTION, flow, MotionSpec(kind=MotionKind.FLOW))
+        for global_map in ("cells", "vessel"):
+            configs.append((f"{label}-u{speed:+g}-{global_map}", make, MOVING_BUDGET,
+                            global_map))
+    return tuple(configs)
+
+
 #: network: the bundled scenes flown from the root's open end to every leaf (docs/method.md §8).
 NETWORK_SCENES = ("bifurcation", "tree")
 NETWORK_BUDGET = 800
@@ -214,6 +242,10 @@ SUITES: dict[str, Suite] = {
         Suite("lookahead", "straight (R, f) = (50, 10 %), (25, 10 %), (12, 10 %) with the SI's "
               "proxy rule (the guide point ℓ ahead, even behind a cell)", STRAIGHT_BUDGET, 10,
               _straight(_SENSED), proxy="lookahead"),
+        Suite("moving", "cells carried by Poiseuille flow: straight R 25 L 300, 10 %, "
+              "max_speed 50 (with the robot) and -30 (against), curved r1 15, 10 %, 30; "
+              "each with the global map of the cells (re-planned as they move) and of the "
+              "vessel alone", MOVING_BUDGET, 10, _moving()),
         Suite("network", "data/bifurcation.yaml (a trunk, two branches) and the default tree "
               "(data/tree.yaml, 8 leaves), 10 % cells: the root's open end to every leaf",
               NETWORK_BUDGET, 5, _network()),

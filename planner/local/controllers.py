@@ -86,7 +86,7 @@ class PolicyController:
         """Sensor frames (N, W, W, W) and goal inputs (N, 6), built from ``p_f``."""
         flow = self.sim.flow_velocity(positions)
         p_f, v_f = effective_direction(orientations, flow, self.robot.v_sp)
-        images = self.sensor.images(positions, p_f)
+        images = self.sensor.images(positions, p_f, self.sim.world)
         goals = goal_vector(positions, p_f, targets, self.sensor.reach)
         return images, goals, v_f
 

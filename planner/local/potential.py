@@ -122,5 +122,5 @@ class PotentialController:
             return np.zeros((len(positions), 2))
         flow = self.sim.flow_velocity(positions)
         p_f, _ = effective_direction(orientations, flow, self.robot.v_sp)
-        images = self.sensor.images(positions, p_f)
+        images = self.sensor.images(positions, p_f, self.sim.world)
         return turn_toward(self.desired_local(images, to_local(targets - positions, p_f)), turn)
