@@ -8,7 +8,7 @@ one run, best and median of several repeats, so the shared machine's noise hits 
 **Soak** (``--soak``). 10⁶ robot control steps (``--robots`` × ``--steps``) among the moving
 cells, checking after every step that no robot centre is infeasible against a world built
 afresh from the cells of that step, that nothing is NaN, and that the process's memory stays
-flat (resident set size at the first and the last tenth).
+flat (resident set size after each tenth).
 
     .venv/bin/python benchmarks/bench_moving_cells.py
     .venv/bin/python benchmarks/bench_moving_cells.py --soak --robots 256 --steps 3907
@@ -100,7 +100,7 @@ def soak(robots: int, steps: int, d_t: float) -> None:
     state = RobotState.create(start, rng.normal(size=(len(start), 3)))
     gens = spawn_generators(5, len(start))
     bad = nan = 0
-    early = late = None
+    rss = []
     t = time.perf_counter()
     for step in range(steps):
         act = rng.uniform(-1, 1, (len(start), 2))
@@ -108,16 +108,14 @@ def soak(robots: int, steps: int, d_t: float) -> None:
         fresh = World.build(world.vessel, cells.cells())
         bad += int((~fresh.feasible(state.positions)).sum())
         nan += int((~np.isfinite(state.positions)).sum() + (~np.isfinite(cells.centers)).sum())
-        if step == steps // 10:
-            early = rss_mb()
-        if step == steps - 1:
-            late = rss_mb()
+        if (step + 1) % max(steps // 10, 1) == 0:
+            rss.append(rss_mb())
     wall = time.perf_counter() - t
     print(f"soak: {len(start)} robots × {steps} control steps = {len(start) * steps} robot "
           f"control steps among {len(cells.scales)} moving cells (d_t {d_t:g}) in {wall:.0f} s")
     print(f"  infeasible robot centres (against the cells of the same step): {bad}; NaN: {nan}")
     print(f"  pushes {int(state.pushes.sum())}, collisions {int(state.collisions.sum())}")
-    print(f"  resident memory: {early:.1f} MB at step {steps // 10}, {late:.1f} MB at the end "
+    print(f"  resident memory at each tenth: {', '.join(f'{v:.1f}' for v in rss)} MB "
           f"(peak {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.1f} MB)")
 
 

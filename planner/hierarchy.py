@@ -42,7 +42,7 @@ from planner.local.controllers import make_controller
 from planner.local.policy_io import Policy
 from planner.sim.cell_motion import CellMotion
 from planner.sim.dynamics import RobotState, Simulator
-from planner.sim.moving_cells import CELL_STREAM, MovingCells
+from planner.sim.moving_cells import MovingCells
 
 #: Success: within this distance of the final target, a (docs/method.md §8).
 SUCCESS_RADIUS = 2.0
@@ -259,10 +259,7 @@ class Flight:
         self.loop = loop or LoopConfig()
         self.controller = controller
         self.moving = motion is not None and motion.moving
-        cells = None
-        if self.moving:
-            cells = MovingCells(motion, scene.robot.control_dt,
-                                np.random.default_rng([seed, CELL_STREAM]))
+        cells = MovingCells.for_seed(motion, scene.robot.control_dt, seed) if self.moving else None
         self.sim = Simulator(world, scene.robot, scene.flow, cells=cells)
         self.ctrl = make_controller(controller, self.sim, policy)
         self.rng = np.random.default_rng(seed)

@@ -98,12 +98,17 @@ def test_no_robot_centre_is_ever_inside_a_cell_of_its_step(d_t):
     assert state.pushes.sum() > 0
 
 
+def flight_scene(length: float, seed: int, max_speed: float):
+    """R 12, 10 % cells riding Poiseuille flow, axis end to end; the world keeps both clear."""
+    scene = SceneSpec(vessel=VesselSpec("straight", radius=12, length=length),
+                      rbc=RbcSpec(0.10, (1.5, 2.0), seed, motion=FLOW),
+                      flow=FlowSpec(kind="poiseuille", max_speed=max_speed),
+                      start=(0, 0, 1), target=(0, 0, length - 1))
+    return scene, World.from_scene(scene, keep_clear=np.array([scene.start, scene.target]))
+
+
 def test_same_seed_same_flight_among_moving_cells():
-    scene = SceneSpec(vessel=VesselSpec("straight", radius=12, length=80),
-                      rbc=RbcSpec(0.10, (1.5, 2.0), 3, motion=FLOW),
-                      flow=FlowSpec(kind="poiseuille", max_speed=40.0),
-                      start=(0, 0, 1), target=(0, 0, 79))
-    world = World.from_scene(scene, keep_clear=np.array([scene.start, scene.target]))
+    scene, world = flight_scene(80.0, 3, 40.0)
     runs = [run_hierarchical(world, scene, "greedy", seed=4, loop=LoopConfig(max_steps=120))
             for _ in range(2)]
     a, b = (r.record.arrays() for r in runs)
@@ -113,11 +118,7 @@ def test_same_seed_same_flight_among_moving_cells():
 
 
 def test_the_loop_replans_round_the_cells_where_they_are_now():
-    scene = SceneSpec(vessel=VesselSpec("straight", radius=12, length=100),
-                      rbc=RbcSpec(0.10, (1.5, 2.0), 8, motion=FLOW),
-                      flow=FlowSpec(kind="poiseuille", max_speed=50.0),
-                      start=(0, 0, 1), target=(0, 0, 99))
-    world = World.from_scene(scene, keep_clear=np.array([scene.start, scene.target]))
+    scene, world = flight_scene(100.0, 8, 50.0)
     assert LoopConfig().replan_period(moving=True) == MOVING_REPLAN_EVERY
     assert LoopConfig(global_map="vessel").replan_period(moving=True) == 0
     assert LoopConfig().replan_period(moving=False) == 0

@@ -322,18 +322,18 @@ def bin_of(bins, x, y, z):
 
 
 @njit(cache=True, inline="always")
-def cell_hit(world, c, x, y, z, inflate):
-    """True when (x, y, z) lies in cell c of ``world``; ``inflate`` tests a robot centre
-    (collision)."""
-    centers, axes = world.centers, world.axes
-    rx = x - centers[c, 0]
-    ry = y - centers[c, 1]
-    rz = z - centers[c, 2]
+def rbc_hit(rx, ry, rz, ax, ay, az, s, bound_r2, inflate):
+    """True when the point at (rx, ry, rz) from a cell's centre lies in the cell, a.
+
+    The cell: unit axis (ax, ay, az), scale s (a), squared bounding radius ``bound_r2`` (a²,
+    the inflated one: it bounds both shapes). ``inflate`` tests a robot centre (collision:
+    the shape grown by ``ROBOT_CLEARANCE``). The one shape test of every caller (:func:`cell_hit`,
+    planner.global_planner.replan_kernels), so all agree bit for bit.
+    """
     d2 = rx * rx + ry * ry + rz * rz
-    if d2 > world.bound_r2[c]:
+    if d2 > bound_r2:
         return False
-    h = rx * axes[c, 0] + ry * axes[c, 1] + rz * axes[c, 2]
-    s = world.scales[c]
+    h = rx * ax + ry * ay + rz * az
     rho2 = max(d2 - h * h, 0.0)
     # Cheap rejects before the square root: too far from the axis or above the rim.
     if inflate:
@@ -347,6 +347,15 @@ def cell_hit(world, c, x, y, z, inflate):
     if rho2 > r_max * r_max or abs(h) > RIM_HALF_THICKNESS_PER_SCALE * s:
         return False
     return abs(h) <= HALF_THICKNESS_PER_SCALE * s + THICKNESS_SLOPE * math.sqrt(rho2)
+
+
+@njit(cache=True, inline="always")
+def cell_hit(world, c, x, y, z, inflate):
+    """True when (x, y, z) lies in cell c of ``world``; ``inflate`` tests a robot centre
+    (collision)."""
+    centers, axes = world.centers, world.axes
+    return rbc_hit(x - centers[c, 0], y - centers[c, 1], z - centers[c, 2], axes[c, 0],
+                   axes[c, 1], axes[c, 2], world.scales[c], world.bound_r2[c], inflate)
 
 
 @njit(cache=True, inline="always")

@@ -31,14 +31,19 @@ NO_PREDECESSOR = -9999
 #: the node's position in the heap (4).
 SEARCH_BYTES_PER_NODE = 28
 
-#: Heap positions of nodes not in the heap.
-_UNSEEN = -1
-_SETTLED = -2
+#: Heap positions of nodes not in the heap / already settled.
+UNSEEN = -1
+SETTLED = -2
 
 
 #: Children per heap node: a 4-ary heap is shallower than a binary one (fewer cache misses
 #: on the way down) and its four children sit side by side.
-_ARITY = 4
+ARITY = 4
+
+
+# --- the indexed 4-ary heap ----------------------------------------------------------------
+# Three arrays: ``hkey`` (float64) and ``hid`` (int32) hold the entries (distance, node) in
+# heap order, ``pos`` (int32, one per node) a node's slot in them, or UNSEEN / SETTLED.
 
 
 @njit(cache=True, inline="always")
@@ -50,8 +55,10 @@ def _before(key_a, id_a, key_b, id_b):
 
 @njit(cache=True, inline="always")
 def _sift_up(hkey, hid, pos, at, key, node):
+    """Put the entry (``key``, ``node``) at slot ``at`` or above: a push (``at`` = the new
+    last slot) or a decrease-key (``at`` = ``pos[node]``)."""
     while at > 0:
-        up = (at - 1) // _ARITY
+        up = (at - 1) // ARITY
         if not _before(key, node, hkey[up], hid[up]):
             break
         hkey[at] = hkey[up]
@@ -65,12 +72,14 @@ def _sift_up(hkey, hid, pos, at, key, node):
 
 @njit(cache=True, inline="always")
 def _sift_down(hkey, hid, pos, size, at, key, node):
+    """Put the entry (``key``, ``node``) at slot ``at`` or below, in a heap of ``size``
+    entries: a pop moves the last entry down from the root."""
     while True:
-        first = _ARITY * at + 1
+        first = ARITY * at + 1
         if first >= size:
             break
         best = first
-        last = min(first + _ARITY, size)
+        last = min(first + ARITY, size)
         for c in range(first + 1, last):
             if _before(hkey[c], hid[c], hkey[best], hid[best]):
                 best = c
@@ -122,7 +131,7 @@ def grid_dijkstra(cells, ids_flat, jumps, lengths, source, limit, target, penalt
     # The queue: an indexed 4-ary heap of (distance, node) entries, keys stored inline.
     hkey = np.empty(n)
     hid = np.empty(n, dtype=np.int32)
-    pos = np.full(n, _UNSEEN, dtype=np.int32)
+    pos = np.full(n, UNSEEN, dtype=np.int32)
     weighted = penalty.shape[0] == n
     n_off = jumps.shape[0]
 
@@ -136,7 +145,7 @@ def grid_dijkstra(cells, ids_flat, jumps, lengths, source, limit, target, penalt
         size -= 1
         if size > 0:
             _sift_down(hkey, hid, pos, size, 0, hkey[size], hid[size])
-        pos[v] = _SETTLED
+        pos[v] = SETTLED
         if v == target:
             break
         base = dist[v]
@@ -153,7 +162,7 @@ def grid_dijkstra(cells, ids_flat, jumps, lengths, source, limit, target, penalt
             if nv <= limit and dist[u] > nv:
                 dist[u] = nv
                 pred[u] = v
-                if pos[u] == _UNSEEN:
+                if pos[u] == UNSEEN:
                     size += 1
                     _sift_up(hkey, hid, pos, size - 1, nv, u)
                 else:
@@ -161,7 +170,7 @@ def grid_dijkstra(cells, ids_flat, jumps, lengths, source, limit, target, penalt
     if target >= 0:
         # Stopped at the target: nodes not settled have no final distance yet.
         for u in range(n):
-            if pos[u] != _SETTLED:
+            if pos[u] != SETTLED:
                 dist[u] = np.inf
                 pred[u] = NO_PREDECESSOR
     return dist, pred

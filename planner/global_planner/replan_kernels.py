@@ -1,19 +1,17 @@
 """Compiled kernels of the re-planner among moving cells (:mod:`.replanning`).
 
-Three jobs, all on the vessel-alone lattice (a fixed node set; its block-sparse ids of
-:class:`~planner.global_planner.sparse_grid.BlockGrid`):
+Two jobs, both on the vessel-alone lattice (a fixed node set; its block-sparse ids of
+:class:`~planner.global_planner.sparse_grid.BlockGrid`); the full search is
+:func:`~planner.global_planner.grid_dijkstra.grid_dijkstra` itself, on ids where the blocked
+nodes read as none (:mod:`.replanning`).
 
 * **cover counts** — ``cover[v]`` = number of inflated cells (robot-centre collision shape,
   docs/method.md §2) holding node v. :func:`move_cells` takes a moved cell off the nodes its old
   pose covered and puts it on those of its new pose, testing only the nodes of the cell's
-  inflated bounding sphere that lie in its slab ``|h| < h_max``; the test (:func:`covers`) is that of
-  :func:`planner.geometry.kernels.in_cells` with ``inflate=True``, term for term and at the
-  grid point coordinates ``lo + h i`` of the lattice build, so ``cover > 0`` is exactly the
-  infeasibility of the nodes in ``World.build(vessel, cells)``.
-* **full search** — :func:`blocked_dijkstra`, the ``grid`` Dijkstra of
-  :mod:`planner.global_planner.grid_dijkstra` over the unblocked nodes: the same settling
-  order (nearest first, the larger id at equal distance), hence scipy's distances and
-  predecessors on the snapshot's own lattice, whose ids keep the order of these.
+  inflated bounding sphere that lie in its slab ``|h| < h_max``; the test is
+  :func:`planner.geometry.kernels.rbc_hit`, that of ``kernels.in_cells`` with
+  ``inflate=True``, at the grid point coordinates ``lo + h i`` of the lattice build, so
+  ``cover > 0`` is exactly the infeasibility of the nodes in ``World.build(vessel, cells)``.
 * **windowed search** — :func:`window_search`, A* from the robot's node over the unblocked
   nodes inside a ball about the robot, toward a virtual goal reached from every *exit* (a
   window node in the ball's outer shell, or the target) at the cost ``F(exit)`` of a distance
@@ -29,16 +27,12 @@ import math
 import numpy as np
 from numba import njit
 
+from planner.geometry.kernels import rbc_hit
 from planner.geometry.rbc import (HALF_THICKNESS_PER_SCALE, RADIUS_PER_SCALE, ROBOT_CLEARANCE,
                                   THICKNESS_SLOPE)
-from planner.global_planner.grid_dijkstra import NO_PREDECESSOR
+from planner.global_planner.grid_dijkstra import ARITY, NO_PREDECESSOR, SETTLED, UNSEEN
+from planner.global_planner.shortest_path import walk_predecessors
 from planner.global_planner.sparse_grid import BLOCK_MASK, BLOCK_SHIFT, PADDED
-
-#: Heap positions of nodes not in the heap / already settled.
-UNSEEN = -1
-SETTLED = -2
-#: Children per heap node (as in grid_dijkstra: shallow, four children side by side).
-ARITY = 4
 
 
 @njit(cache=True, inline="always")
@@ -55,33 +49,13 @@ def node_in_grid(slot_of, ids_flat, i, j, k):
                     * PADDED + (k & BLOCK_MASK) + 1]
 
 
-@njit(cache=True, inline="always")
-def covers(x, y, z, cx, cy, cz, ax, ay, az, s, bound_r2):
-    """Whether a robot centre at (x, y, z) collides with the cell (centre c, unit axis n,
-    scale s, squared inflated bounding radius ``bound_r2``): the per-cell test of
-    ``kernels.in_cells(..., inflate=True)`` with the same operations in the same order."""
-    rx = x - cx
-    ry = y - cy
-    rz = z - cz
-    d2 = rx * rx + ry * ry + rz * rz
-    if d2 > bound_r2:
-        return False
-    h = rx * ax + ry * ay + rz * az
-    rho2 = max(d2 - h * h, 0.0)
-    r_max = RADIUS_PER_SCALE * s + ROBOT_CLEARANCE
-    if rho2 >= r_max * r_max or abs(h) >= (HALF_THICKNESS_PER_SCALE * s
-                                           + THICKNESS_SLOPE * r_max + ROBOT_CLEARANCE):
-        return False
-    return abs(h) < (HALF_THICKNESS_PER_SCALE * s + THICKNESS_SLOPE * math.sqrt(rho2)
-                     + ROBOT_CLEARANCE)
-
-
 @njit(cache=True)
 def point_covered(x, y, z, centers, axes, scales, bound_r2):
-    """Whether (x, y, z) collides with any of the cells (M of them): :func:`covers` over all."""
+    """Whether a robot centre at (x, y, z) collides with any of the cells (M of them: centres
+    and unit axes (M, 3), scales and squared inflated bounding radii (M,)), a."""
     for c in range(scales.shape[0]):
-        if covers(x, y, z, centers[c, 0], centers[c, 1], centers[c, 2], axes[c, 0], axes[c, 1],
-                  axes[c, 2], scales[c], bound_r2[c]):
+        if rbc_hit(x - centers[c, 0], y - centers[c, 1], z - centers[c, 2], axes[c, 0],
+                   axes[c, 1], axes[c, 2], scales[c], bound_r2[c], True):
             return True
     return False
 
@@ -103,7 +77,7 @@ def _stamp(shape, slot_of, ids, lo, spacing, c, n, s, br2, sign, cover, mark, fl
 
     Visits, column by column along z (consecutive node ids: the counts are written in cache
     order), the grid points of the bounding sphere inside the slab ``|h| < h_max`` of the
-    cheap reject of :func:`covers`: ~45 % of the sphere's points for the Fig. 4I cells.
+    cheap reject of the shape test: ~45 % of the sphere's points for the Fig. 4I cells.
     """
     reach = math.sqrt(br2)
     r_max = RADIUS_PER_SCALE * s + ROBOT_CLEARANCE
@@ -148,7 +122,7 @@ def _stamp(shape, slot_of, ids, lo, spacing, c, n, s, br2, sign, cover, mark, fl
                 if node < 0:
                     continue
                 tested += 1
-                if covers(x, y, lo[2] + spacing * k, cx, cy, cz, ax, ay, az, s, br2):
+                if rbc_hit(rx, ry, lo[2] + spacing * k - cz, ax, ay, az, s, br2, True):
                     before = cover[node]
                     cover[node] = before + sign
                     if (before == 0 or before + sign == 0) and mark[node] == 0:
@@ -221,111 +195,6 @@ def move_cells(shape, slot_of, ids, lo, spacing, which, old_centers, old_axes, n
     return count, tested
 
 
-# --- heaps ------------------------------------------------------------------------------------
-
-
-@njit(cache=True, inline="always")
-def _before(key_a, id_a, key_b, id_b):
-    """Nearer first; at equal key the larger id first (scipy's order, see grid_dijkstra)."""
-    return key_a < key_b or (key_a == key_b and id_a > id_b)
-
-
-@njit(cache=True, inline="always")
-def _sift_up(hkey, hid, pos, at, key, node):
-    while at > 0:
-        up = (at - 1) // ARITY
-        if not _before(key, node, hkey[up], hid[up]):
-            break
-        hkey[at] = hkey[up]
-        hid[at] = hid[up]
-        pos[hid[at]] = at
-        at = up
-    hkey[at] = key
-    hid[at] = node
-    pos[node] = at
-
-
-@njit(cache=True, inline="always")
-def _sift_down(hkey, hid, pos, size, at, key, node):
-    while True:
-        first = ARITY * at + 1
-        if first >= size:
-            break
-        best = first
-        last = min(first + ARITY, size)
-        for c in range(first + 1, last):
-            if _before(hkey[c], hid[c], hkey[best], hid[best]):
-                best = c
-        if not _before(hkey[best], hid[best], key, node):
-            break
-        hkey[at] = hkey[best]
-        hid[at] = hid[best]
-        pos[hid[at]] = at
-        at = best
-    hkey[at] = key
-    hid[at] = node
-    pos[node] = at
-
-
-@njit(cache=True)
-def blocked_dijkstra(cells, ids_flat, jumps, lengths, blocked, source):
-    """One-source Dijkstra over the unblocked nodes (``grid_dijkstra`` skipping blocked ones).
-
-    Parameters
-    ----------
-    cells, ids_flat, jumps, lengths
-        As :func:`planner.global_planner.grid_dijkstra.grid_dijkstra`.
-    blocked : ndarray of bool, shape (N,)
-    source : int
-        An unblocked node.
-
-    Returns
-    -------
-    dist : ndarray, shape (N,)
-        a; inf where not reached (blocked or cut off).
-    pred : ndarray of int32, shape (N,)
-        Predecessor toward the source, ``NO_PREDECESSOR`` at the source and unreached nodes.
-    settled : int
-        Nodes settled.
-    """
-    n = cells.shape[0]
-    dist = np.full(n, np.inf)
-    pred = np.full(n, NO_PREDECESSOR, dtype=np.int32)
-    hkey = np.empty(n)
-    hid = np.empty(n, dtype=np.int32)
-    pos = np.full(n, UNSEEN, dtype=np.int32)
-    n_off = jumps.shape[0]
-    dist[source] = 0.0
-    hkey[0] = 0.0
-    hid[0] = source
-    pos[source] = 0
-    size = 1
-    settled = 0
-    while size > 0:
-        v = hid[0]
-        size -= 1
-        if size > 0:
-            _sift_down(hkey, hid, pos, size, 0, hkey[size], hid[size])
-        pos[v] = SETTLED
-        settled += 1
-        base = dist[v]
-        here = cells[v]
-        for o in range(n_off):
-            u = ids_flat[here + jumps[o]]
-            if u < 0 or blocked[u]:
-                continue
-            nv = base + lengths[o]
-            if dist[u] > nv:
-                dist[u] = nv
-                pred[u] = v
-                if pos[u] == UNSEEN:
-                    size += 1
-                    _sift_up(hkey, hid, pos, size - 1, nv, u)
-                else:
-                    _sift_up(hkey, hid, pos, pos[u], nv, u)
-    return dist, pred, settled
-
-
 @njit(cache=True)
 def shell_offset(shape, slot_of, ids, lo, spacing, centre, inner, outer, blocked, field,
                  lower):
@@ -394,7 +263,7 @@ def window_search(cells, ids_flat, jumps, lengths, blocked, positions, centre, o
     Parameters
     ----------
     cells, ids_flat, jumps, lengths
-        As :func:`blocked_dijkstra`.
+        As :func:`planner.global_planner.grid_dijkstra.grid_dijkstra`.
     blocked : ndarray of bool, shape (N,)
     positions : ndarray, shape (N, 3)
         Node positions, a.
@@ -486,16 +355,7 @@ def window_search(cells, ids_flat, jumps, lengths, blocked, positions, centre, o
                 pred[u] = v
                 _sift_up_ag(hkey, hg, hid, hpos, hpos[u], nv + lower[u] + offset, nv, u)
     if best_node >= 0:
-        count = 1
-        n = best_node
-        while pred[n] >= 0:
-            n = pred[n]
-            count += 1
-        path = np.empty(count, dtype=np.int64)
-        n = best_node
-        for q in range(count - 1, -1, -1):
-            path[q] = n
-            n = pred[n]
+        path = walk_predecessors(pred, best_node)[::-1].copy()
     else:
         path = np.empty(0, dtype=np.int64)
     for q in range(ntouched):
@@ -515,16 +375,8 @@ def _ahead(key_a, g_a, id_a, key_b, g_b, id_b):
 
 
 @njit(cache=True, inline="always")
-def _sift_up_ag(hkey, hg, hid, pos, at, key, gv, node):
-    while at > 0:
-        up = (at - 1) // ARITY
-        if not _ahead(key, gv, node, hkey[up], hg[up], hid[up]):
-            break
-        hkey[at] = hkey[up]
-        hg[at] = hg[up]
-        hid[at] = hid[up]
-        pos[hid[at]] = at
-        at = up
+def _place_ag(hkey, hg, hid, pos, at, key, gv, node):
+    """Write the entry (``key``, ``gv``, ``node``) at heap slot ``at``."""
     hkey[at] = key
     hg[at] = gv
     hid[at] = node
@@ -532,24 +384,31 @@ def _sift_up_ag(hkey, hg, hid, pos, at, key, gv, node):
 
 
 @njit(cache=True, inline="always")
+def _sift_up_ag(hkey, hg, hid, pos, at, key, gv, node):
+    """grid_dijkstra's ``sift_up`` for the A* heap: entries (f, g, node) in :func:`_ahead`
+    order."""
+    while at > 0:
+        up = (at - 1) // ARITY
+        if not _ahead(key, gv, node, hkey[up], hg[up], hid[up]):
+            break
+        _place_ag(hkey, hg, hid, pos, at, hkey[up], hg[up], hid[up])
+        at = up
+    _place_ag(hkey, hg, hid, pos, at, key, gv, node)
+
+
+@njit(cache=True, inline="always")
 def _sift_down_ag(hkey, hg, hid, pos, size, at, key, gv, node):
+    """grid_dijkstra's ``sift_down`` for the A* heap."""
     while True:
         first = ARITY * at + 1
         if first >= size:
             break
         best = first
-        last = min(first + ARITY, size)
-        for c in range(first + 1, last):
+        for c in range(first + 1, min(first + ARITY, size)):
             if _ahead(hkey[c], hg[c], hid[c], hkey[best], hg[best], hid[best]):
                 best = c
         if not _ahead(hkey[best], hg[best], hid[best], key, gv, node):
             break
-        hkey[at] = hkey[best]
-        hg[at] = hg[best]
-        hid[at] = hid[best]
-        pos[hid[at]] = at
+        _place_ag(hkey, hg, hid, pos, at, hkey[best], hg[best], hid[best])
         at = best
-    hkey[at] = key
-    hg[at] = gv
-    hid[at] = node
-    pos[node] = at
+    _place_ag(hkey, hg, hid, pos, at, key, gv, node)

@@ -14,10 +14,11 @@ each time: the update, ~15 ms there, is most of a windowed re-plan (benchmarks/R
 
 Two searches over the unblocked nodes, both to the fixed target node:
 
-* **full** — a Dijkstra from the target (``grid_dijkstra``'s order, so the distances and
-  predecessors are those scipy finds on the snapshot's own lattice). Its distance field ``F``
-  and predecessor tree are kept as the *terminal field* of the windowed searches, refreshed
-  every ``full_every`` re-plans and whenever a windowed search finds no way out.
+* **full** — ``grid_dijkstra`` from the target, on block ids where every slot of a blocked
+  node reads as no node (so the distances and predecessors are those scipy finds on the
+  snapshot's own lattice). Its distance field ``F`` and predecessor tree are kept as the
+  *terminal field* of the windowed searches, refreshed every ``full_every`` re-plans and
+  whenever a windowed search finds no way out.
 * **windowed** — an A* from the robot's node over the unblocked nodes within ``window`` a of
   it, toward a virtual goal reached from every *exit* (a window node farther than
   ``window - h√3``, which holds every node with a neighbour outside the ball; or the target)
@@ -55,10 +56,10 @@ import numpy as np
 
 from planner.errors import PlanningError
 from planner.geometry.rbc import ROBOT_CLEARANCE, Cells, bounding_radius
-from planner.global_planner.grid_dijkstra import NO_PREDECESSOR
+from planner.global_planner.grid_dijkstra import NO_PREDECESSOR, grid_dijkstra
 from planner.global_planner.planner import START_SNAP_RADIUS, GlobalPlanner
-from planner.global_planner.replan_kernels import (UNSEEN, blocked_dijkstra, move_cells,
-                                                   point_covered, shell_offset, window_search)
+from planner.global_planner.replan_kernels import (UNSEEN, move_cells, point_covered,
+                                                   shell_offset, window_search)
 from planner.global_planner.shortest_path import scan_offsets, walk_predecessors
 from planner.global_planner.smoothing import smooth_path
 from planner.global_planner.sparse_grid import offset_lengths
@@ -70,6 +71,8 @@ __all__ = ["Replanner"]
 SMOOTH_SWEEPS = 2
 SMOOTH_ITERS = 8
 SMOOTH_TOL = 1e-3
+#: The full search's node penalties: none (pure lengths).
+_NO_PENALTY = np.zeros(0)
 
 
 def _fmt(point) -> str:
@@ -144,7 +147,10 @@ class Replanner:
         self._lower = np.ascontiguousarray(planner.field(self.target_node).distances)
         # Cover counts and the scratch of the updates and of the windowed search.
         self.cover = np.zeros(n, dtype=np.int32)
-        self.blocked = np.zeros(n, dtype=np.bool_)
+        # One entry more than nodes, always False: ``_blocked_at[ids]`` reads "no node" (-1)
+        # as open.
+        self._blocked_at = np.zeros(n + 1, dtype=np.bool_)
+        self.blocked = self._blocked_at[:n]
         self._mark = np.zeros(n, dtype=np.uint8)
         self._flips = np.empty(n, dtype=np.int64)
         self._changed = np.empty(n, dtype=np.int64)
@@ -250,10 +256,10 @@ class Replanner:
         ``tested`` (nodes tested against a cell), ``expanded`` / ``reached`` (nodes settled /
         touched by the search), ``node`` (the robot's node), ``exits`` (window exits with a
         field value), ``lattice_length`` (a: the lattice path's length from the robot's node
-        to the target node, its part beyond the window read from the terminal field), ``exit_node`` and ``window_length`` (the
-        window's exit and the path's length up to it, a; the target node and the whole
-        length for a full search), ``target_covered`` (the last re-plan kept a stale field
-        because a cell covers the target)."""
+        to the target node, its part beyond the window read from the terminal field),
+        ``exit_node`` and ``window_length`` (the window's exit and the path's length up to
+        it, a; the target node and the whole length for a full search), ``target_covered``
+        (the last re-plan kept a stale field because a cell covers the target)."""
         return dict(self._stats)
 
     def replan(self, position, cells: Optional[Cells] = None, world=None) -> np.ndarray:
@@ -354,8 +360,12 @@ class Replanner:
 
     def _full(self, node: int) -> tuple[np.ndarray, int]:
         cells, ids_flat, jumps, lengths = self._grid
-        dist, pred, settled = blocked_dijkstra(cells, ids_flat, jumps, lengths, self.blocked,
-                                               self.target_node)
+        # grid_dijkstra itself over the unblocked nodes: every slot of a blocked node (its own
+        # and its copies in the halos of the neighbouring blocks) reads as "no node".
+        open_ids = np.where(self._blocked_at[ids_flat], np.int32(-1), ids_flat)
+        dist, pred = grid_dijkstra(cells, open_ids, jumps, lengths, self.target_node, np.inf,
+                                   -1, _NO_PENALTY)
+        settled = np.count_nonzero(dist < np.inf)
         self._field, self._field_pred = dist, pred
         self._since_full = 1
         st = self._stats

@@ -15,6 +15,9 @@ substeps`` per control step, the action ``(w1, w2) ∈ [-1, 1]²`` held througho
 - Collisions (SI 3.2): a substep that would put the centre where it is not feasible (closer
   than 1 a to the wall, an end or any cell) leaves r where it was and counts one collision;
   p still turns.
+- Among moving cells (:mod:`planner.sim.moving_cells`, ``Simulator(..., cells=)``) the cells
+  take their substeps with the robots, and a cell that sweeps over a robot carries it (a push)
+  or waits, so the robot centre stays feasible after every substep.
 
 Units: lengths a, times τ, speeds a/τ.
 """
@@ -200,6 +203,8 @@ class Simulator:
                  cells=None):
         self.cells = cells
         self.world = cells.world if cells is not None else world
+        self.last_counts = None
+        """What the last step among moving cells did (:class:`MovingCounts`), else None."""
         self.robot = robot
         self.flow = flow if flow is not None else FlowSpec()
         self._fp = flow_params(self.flow)

@@ -268,6 +268,12 @@ class MovingCells:
         self.margin = max(motion.reach(control_dt), 0.5)
         self.world = self._snapshot()
 
+    @classmethod
+    def for_seed(cls, motion: CellMotion, control_dt: float, seed: int) -> "MovingCells":
+        """The cells of a run of ``seed``, their noise from its own stream
+        (:data:`CELL_STREAM`)."""
+        return cls(motion, control_dt, np.random.default_rng([seed, CELL_STREAM]))
+
     def _snapshot(self) -> World:
         cells = Cells(self.centers.copy(), self.axes.copy(), self.scales.copy())
         return World(self.motion.world.vessel, cells, CellGrid.build(cells, margin=self.margin))
@@ -314,4 +320,4 @@ def moving_cells_for(scene, world: World, seed: int) -> "MovingCells | None":
     motion = CellMotion.from_scene(scene, world)
     if not motion.moving:
         return None
-    return MovingCells(motion, scene.robot.control_dt, np.random.default_rng([seed, CELL_STREAM]))
+    return MovingCells.for_seed(motion, scene.robot.control_dt, seed)
