@@ -185,3 +185,18 @@ def test_the_moving_suite_runs_both_maps_and_both_directions():
     speeds = {c.scene.flow.max_speed for c in cases}
     assert speeds == {50.0, -30.0, 30.0}
     assert all(c.scene.rbc.motion.kind == "flow" and c.max_steps == 600 for c in cases)
+
+
+def test_simulate_moves_the_cells_with_the_robots_and_counts_pushes(tmp_path):
+    from microbot.main import app
+
+    scene = tmp_path / "moving.yaml"
+    scene.write_text("vessel: {kind: straight, radius: 12, length: 60}\n"
+                     "rbc: {volume_fraction: 0.10, seed: 2, motion: {kind: flow}}\n"
+                     "flow: {kind: poiseuille, max_speed: 60}\n")
+    res = CliRunner().invoke(app, ["simulate", "--vessel", str(scene), "--steps", "40",
+                                   "--robots", "8", "--start", "0,0,30", "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert out["pushes"] == sum(r["pushes"] for r in out["final"])
+    assert out["pushes"] > 0

@@ -106,10 +106,12 @@ def simulate(
         "mean_displacement": disp.mean(axis=0).tolist(),
         "mean_square_displacement": float((disp**2).sum(axis=1).mean()),
         "collisions": int(state.collisions.sum()),
+        # Substeps in which a moving cell carried a robot (0 while the cells stand still).
+        "pushes": int(state.pushes.sum()),
         "final": [
             {"robot": int(i), "position": state.positions[i].tolist(),
              "orientation": state.orientations[i].tolist(),
-             "collisions": int(state.collisions[i])}
+             "collisions": int(state.collisions[i]), "pushes": int(state.pushes[i])}
             for i in range(robots)
         ],
         "outputs": {"csv": str(csv_path)} if csv_path else {},
@@ -121,6 +123,6 @@ def _render(r: dict) -> None:
     out.print(f"simulated {r['robots']} robot(s) for {r['steps']} steps ({r['time']:.4g} τ)")
     out.print(f"mean displacement {np.round(r['mean_displacement'], 3).tolist()} a, "
               f"mean square displacement {r['mean_square_displacement']:.4g} a², "
-              f"collisions {r['collisions']}")
+              f"collisions {r['collisions']}, pushes {r['pushes']}")
     if r["outputs"]:
         out.print(f"wrote {r['outputs']['csv']}")
