@@ -380,9 +380,10 @@ def test_from_scene_and_the_cost_of_700_cells():
     assert min(times) < 0.05  # a few ms on the 2-core machine; loose for a loaded one
 
 
-def test_plan_and_simulate_fly_among_moving_cells_and_survey_refuses_them(tmp_path):
-    # plan and simulate move the cells with the robot; the survey (a tour of a still map)
-    # says it does not, instead of quietly freezing the cells; scene shows the snapshot.
+def test_survey_refuses_moving_cells_and_scene_shows_the_snapshot(tmp_path):
+    # The survey (a tour of a still map) says it does not move the cells, instead of quietly
+    # freezing them; scene shows the snapshot. plan and simulate among moving cells:
+    # tests/test_moving_robot.py.
     import json as _json
 
     from typer.testing import CliRunner
@@ -398,8 +399,5 @@ def test_plan_and_simulate_fly_among_moving_cells_and_survey_refuses_them(tmp_pa
         res = runner.invoke(app, [*args, "--vessel", str(path), "--json"])
         assert res.exit_code == 2 and res.stdout == "", (args, res.output)
         assert "rbc.motion.kind" in res.stderr and len(res.stderr.strip().splitlines()) == 1
-    for args in (["plan", "--controller", "greedy"], ["simulate", "--steps", "2"]):
-        res = runner.invoke(app, [*args, "--vessel", str(path), "--json"])
-        assert res.exit_code == 0, (args, res.output)
     res = runner.invoke(app, ["scene", "--vessel", str(path), "--json"])
     assert res.exit_code == 0 and _json.loads(res.stdout)["rbc_count"] > 0

@@ -124,6 +124,47 @@ def _push_or_wait(world, old, depth, moved, wrapped, listed, n_listed, found, x,
     return x, y, z, False, count > 0
 
 
+@njit(cache=True)
+def _settle_stuck(world, pos, start, target, stuck, old, depth, moved, wrapped, listed,
+                  n_listed, found, pushes, collisions):
+    """Step 3 of a substep (the module docstring), robot after robot: each robot whose own move
+    (start → target) failed either collided, or has a cell on it that pushes it or waits; then
+    the rounds that put back robots a waiting cell has landed on. A call of its own (not
+    inlined into the step): it runs for the few robots that are stuck, and inlining its point
+    tests too made the step take a third longer to compile (43 s against 32 s, cold)."""
+    waited = False
+    for k in range(pos.shape[0]):
+        if not stuck[k]:
+            continue
+        x, y, z = start[k, 0], start[k, 1], start[k, 2]
+        nx, ny, nz = target[k, 0], target[k, 1], target[k, 2]
+        if not feasible_listed(world, x, y, z, listed, n_listed):
+            x, y, z, carried, undone = _push_or_wait(world, old, depth, moved, wrapped, listed,
+                                                     n_listed, found, x, y, z)
+            pushes[k] += carried
+            waited = waited or undone
+            if carried:  # the same move, from where the cell left the robot
+                nx, ny, nz = x + nx - start[k, 0], y + ny - start[k, 1], z + nz - start[k, 2]
+        if feasible_listed(world, nx, ny, nz, listed, n_listed):
+            x, y, z = nx, ny, nz
+        else:
+            collisions[k] += 1
+        pos[k, 0], pos[k, 1], pos[k, 2] = x, y, z
+    # A cell that waited went back to where it was, maybe onto a robot that had moved since:
+    # put such robots back at the substep's start and the cells on them wait.
+    while waited:
+        waited = False
+        for k in range(pos.shape[0]):
+            if feasible_listed(world, pos[k, 0], pos[k, 1], pos[k, 2], listed, n_listed):
+                continue
+            pos[k, 0], pos[k, 1], pos[k, 2] = start[k, 0], start[k, 1], start[k, 2]
+            count = _contacts(world, start[k, 0], start[k, 1], start[k, 2], listed, n_listed,
+                              found)
+            for q in range(count):
+                _undo(world, old, depth, moved, wrapped, found[q])
+            waited = True
+
+
 @njit(cache=True, parallel=True)
 def advance_among_cells(world, fp, pos, ori, turns, xi, eta, v_sp, w_max, dt, st, sr, cv, cfp,
                         advect, reentry, clearance, cnoise, xi_at, eta_at, c_st, c_sr, ends_p,
@@ -199,37 +240,8 @@ def advance_among_cells(world, fp, pos, ori, turns, xi, eta, v_sp, w_max, dt, st
                 px, py, pz, eta[k, s, 0], eta[k, s, 1], eta[k, s, 2], sr,
                 w_max * dt * turns[k, 0], w_max * dt * turns[k, 1], w_max * dt * turns[k, 2])
         # 3. One by one, the robots whose move failed: a collision, or a cell on the robot.
-        waited = False
-        for k in range(n_rob):
-            if not stuck[k]:
-                continue
-            x, y, z = start[k, 0], start[k, 1], start[k, 2]
-            nx, ny, nz = target[k, 0], target[k, 1], target[k, 2]
-            if not feasible_listed(world, x, y, z, listed, n_listed):
-                x, y, z, carried, undone = _push_or_wait(world, old, depth, moved, wrapped,
-                                                         listed, n_listed, found, x, y, z)
-                pushes[k] += carried
-                waited = waited or undone
-                if carried:  # the same move, from where the cell left the robot
-                    nx, ny, nz = x + nx - start[k, 0], y + ny - start[k, 1], z + nz - start[k, 2]
-            if feasible_listed(world, nx, ny, nz, listed, n_listed):
-                x, y, z = nx, ny, nz
-            else:
-                collisions[k] += 1
-            pos[k, 0], pos[k, 1], pos[k, 2] = x, y, z
-        # A cell that waited went back to where it was, maybe onto a robot that had moved
-        # since: put such robots back at the substep's start and the cells on them wait.
-        while waited:
-            waited = False
-            for k in range(n_rob):
-                if feasible_listed(world, pos[k, 0], pos[k, 1], pos[k, 2], listed, n_listed):
-                    continue
-                pos[k, 0], pos[k, 1], pos[k, 2] = start[k, 0], start[k, 1], start[k, 2]
-                count = _contacts(world, start[k, 0], start[k, 1], start[k, 2], listed,
-                                  n_listed, found)
-                for q in range(count):
-                    _undo(world, old, depth, moved, wrapped, found[q])
-                waited = True
+        _settle_stuck(world, pos, start, target, stuck, old, depth, moved, wrapped, listed,
+                      n_listed, found, pushes, collisions)
         for i in range(m):
             waits[i] += not moved[i]
             reentries[i] += wrapped[i]
