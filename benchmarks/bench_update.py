@@ -53,6 +53,14 @@ PARAM_TOL = 1e-7
 GRAD_GUARD = 0.25
 
 
+@torch.no_grad()
+def soft_update(pairs, tau: float) -> None:
+    """Polyak-average each (network, target) pair's target toward its network by ``tau``."""
+    for net, tgt in pairs:
+        for p, q in zip(net.parameters(), tgt.parameters()):
+            q.lerp_(p, tau)
+
+
 class PlainAgent:
     """The textbook update on the same networks, through the reference layer stack.
 
@@ -100,10 +108,7 @@ class PlainAgent:
             loss.backward()
             self.c_opt.step()
         self.a_opt.step()
-        with torch.no_grad():
-            for net, tgt in ((self.actor, self.actor_t), (self.critic, self.critic_t)):
-                for p, q in zip(net.parameters(), tgt.parameters()):
-                    q.lerp_(p, self.cfg.tau)
+        soft_update(((self.actor, self.actor_t), (self.critic, self.critic_t)), self.cfg.tau)
 
 
 def features(trunk: Trunk, images: torch.Tensor, memory_format=CL, dtype=torch.float32,
@@ -154,10 +159,7 @@ class CompetentAgent(PlainAgent):
         actor_loss.backward(inputs=self.a_params)
         self.c_opt.step()
         self.a_opt.step()
-        with torch.no_grad():
-            for net, tgt in ((self.actor, self.actor_t), (self.critic, self.critic_t)):
-                for p, q in zip(net.parameters(), tgt.parameters()):
-                    q.lerp_(p, self.cfg.tau)
+        soft_update(((self.actor, self.actor_t), (self.critic, self.critic_t)), self.cfg.tau)
 
 
 #: Conv biases that feed a BatchNorm: their true gradient is 0, what is computed is round-off.

@@ -5,17 +5,19 @@ Each substep of ``dt = control_dt / substeps``:
 
 1. every cell takes its own substep (:mod:`planner.sim.cell_motion`: carried by the flow,
    diffusing, re-entering through the ends, kept off the wall);
-2. **contact** — a robot that a cell now overlaps is carried along by that cell's displacement
-   over the substep (its translation: the rotation of a cell's axis in one substep moves its
-   rim by ≲ 0.01 a) when that puts the robot where it is feasible, which counts one *push*;
+2. every robot tries its own move (Eq. 1, :func:`planner.sim.dynamics.propose_move`) against
+   the moved cells, and keeps it where it is feasible;
+3. robot after robot, those whose move failed. If a cell now overlaps the robot, it carries
+   the robot along by its displacement over the substep (its translation: the rotation of a
+   cell's axis in one substep moves its rim by ≲ 0.01 a) when that puts the robot where it is
+   feasible, which counts one *push*, and the robot's move is tried again from there;
    otherwise every cell overlapping the robot waits (its substep is undone). A cell that has
-   just re-entered at the other end does not push (its displacement is the vessel's length);
-3. every robot takes its own substep (Eq. 1, :func:`planner.sim.dynamics.robot_substep`),
-   a move into the wall or a cell reverted and counted as a collision, as in a static world.
+   just re-entered at the other end does not push (its displacement is the vessel's length).
+   A move still infeasible is reverted and counted as a collision, as in a static world.
 
 So after every substep every robot centre is feasible against the cells of that substep. With
-several robots, a cell undone for one robot may land back on another robot that it had just
-pushed; that robot is then put back where it was before the push and the cells on it wait, until
+several robots, a cell undone for one robot may land back on another robot that has moved
+since; that robot is then put back where the substep began and the cells on it wait, until
 nothing overlaps (each round puts back a robot or a cell, so it ends).
 
 **Index.** The cells' bins are built once per control step, each cell registered within a
