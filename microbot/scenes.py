@@ -30,9 +30,9 @@ def refuse_moving_cells(spec: SceneSpec, command: str) -> None:
     from microbot.common import fail
 
     if spec.rbc.motion.kind != "static":
-        fail(f"rbc.motion.kind: {command} needs cells that stand still (its tour is planned "
-             f"once on a still map); use kind: static, or `microbot plan` and `simulate`, "
-             f"which move the cells with the robot")
+        fail(f"rbc.motion.kind: {command} needs cells that stand still (it plans once, on a "
+             f"map that does not change); use kind: static, or `microbot plan` and "
+             f"`simulate`, which move the cells with the robot")
 
 
 def build_world(spec: SceneSpec, as_json: bool = False) -> World:

@@ -111,7 +111,8 @@ def max_flow_speed(flow: FlowSpec, vessel) -> float:
         return 0.0
     if vessel.is_network:  # the narrowest section of each segment carries its fastest flow
         length = vessel.network.fields.seg_len
-        ends = [centreline_speeds(vessel, flow.max_speed, h) for h in (0.0 * length, length)]
+        ends = [centreline_speeds(vessel, flow.max_speed, h)
+                for h in (np.zeros_like(length), length)]
         return float(np.abs(np.concatenate(ends)).max(initial=0.0))
     return abs(float(flow.max_speed))
 
