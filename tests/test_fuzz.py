@@ -3,7 +3,8 @@ exit 2 — never a traceback, never another exit code.
 
 The default run uses the fast profile; the long one is run by hand:
 
-    HYPOTHESIS_PROFILE=long .venv/bin/pytest tests/test_fuzz.py -q
+    HYPOTHESIS_PROFILE=long FUZZ_CLI_EXAMPLES=400 FUZZ_MOVING_EXAMPLES=300 \
+        .venv/bin/pytest tests/test_fuzz.py -q
 """
 
 from __future__ import annotations
@@ -225,3 +226,54 @@ def test_cli_succeeds_or_exits_2(tmp_path_factory, data, steps, start, command):
     assert "Traceback" not in res.stderr
     if res.exit_code == 2:
         assert res.stdout == "" and len(res.stderr.strip().splitlines()) == 1
+
+
+# The robot among moving cells (docs/method.md §2): `simulate` with a motion always drawn, in
+# the straight, curved and free vessels by default; the long profile adds networks, trees and
+# meshes (each its own compiled step, ~30 s to build cold, so not in the default run).
+LONG = os.environ.get("HYPOTHESIS_PROFILE") == "long"
+axis_vessel = st.one_of(
+    # Big enough that a fraction of 2-8 % is a few dozen cells (placement lands within its
+    # ±0.5 points), small enough to place in well under a second.
+    st.fixed_dictionaries({"kind": st.just("straight"), "radius": st.floats(14, 16),
+                           "length": st.floats(140, 180)}),
+    st.fixed_dictionaries({"kind": st.just("curved"), "length": st.floats(80, 120)}))
+moving_vessel = st.one_of(axis_vessel, small_vessel) if LONG else axis_vessel
+moving_motion = mostly(st.fixed_dictionaries(
+    {"kind": st.sampled_from(["flow", "brownian"])},
+    optional={"d_t": st.floats(0, 2), "d_r": st.floats(0, 2)}), small_motion)
+moving_rbc = st.one_of(
+    st.fixed_dictionaries({"volume_fraction": mostly(st.floats(0.02, 0.08), junk),
+                           "motion": moving_motion}, optional={"seed": st.integers(0, 5)}),
+    st.fixed_dictionaries({"cells": st.lists(small_cell, min_size=1, max_size=4),
+                           "motion": moving_motion}),
+)
+moving_flow = mostly(st.one_of(
+    st.fixed_dictionaries({"kind": st.just("poiseuille"), "max_speed": st.floats(-60, 60)}),
+    st.fixed_dictionaries({"kind": st.just("uniform"),
+                           "velocity": st.lists(st.floats(-40, 40), min_size=3, max_size=3)})),
+    st.fixed_dictionaries({"kind": st.just("none")}, optional={"max_speed": junk}))
+moving_scene = st.fixed_dictionaries({"vessel": moving_vessel, "rbc": moving_rbc,
+                                      "flow": moving_flow})
+
+
+@settings(max_examples=int(os.environ.get("FUZZ_MOVING_EXAMPLES", "12")))
+@given(moving_scene, st.integers(0, 8), coordinate, st.integers(1, 6))
+def test_simulate_among_moving_cells_succeeds_or_exits_2(tmp_path_factory, data, steps, start,
+                                                         robots):
+    folder = tmp_path_factory.mktemp("fuzz-moving")
+    path = folder / "scene.yaml"
+    path.write_text(yaml.safe_dump(data))
+    args = ["simulate", "--vessel", str(path), "--json", "--steps", str(steps), "--start",
+            start, "--robots", str(robots)]
+    res = runner.invoke(app, args)
+    assert res.exit_code in (0, 2), (args, data, res.output, res.exception)
+    assert "Traceback" not in res.stderr
+    event(f"moving {data['vessel'].get('kind')} {data['rbc']['motion']}: exit {res.exit_code}"
+          if isinstance(data["rbc"].get("motion"), dict) else f"exit {res.exit_code}")
+    if res.exit_code == 2:
+        assert res.stdout == "" and len(res.stderr.strip().splitlines()) == 1
+    else:
+        out = json.loads(res.stdout)
+        assert out["pushes"] == sum(r["pushes"] for r in out["final"])
+        assert all(np.isfinite(r["position"]).all() for r in out["final"])
