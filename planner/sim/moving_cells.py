@@ -126,14 +126,15 @@ def _push_or_wait(world, old, depth, moved, wrapped, listed, n_listed, found, x,
     return x, y, z, False, count > 0
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _settle_stuck(world, pos, start, target, stuck, old, depth, moved, wrapped, listed,
                   n_listed, found, pushes, collisions):
     """Step 3 of a substep (the module docstring), robot after robot: each robot whose own move
     (start → target) failed either collided, or has a cell on it that pushes it or waits; then
-    the rounds that put back robots a waiting cell has landed on. A call of its own (not
-    inlined into the step): it runs for the few robots that are stuck, and inlining its point
-    tests too made the step take a third longer to compile (43 s against 32 s, cold)."""
+    the rounds that put back robots a waiting cell has landed on. Inlined into the step's
+    parallel region on purpose: as a call of its own (a plain compiled function, cheaper to
+    compile: 32 s against 43 s cold) it made the step ~1.8× slower, 14 ms against 7.7 ms for
+    256 robots among 720 cells, as plain loops are here (see :func:`advance_among_cells`)."""
     waited = False
     for k in range(pos.shape[0]):
         if not stuck[k]:
