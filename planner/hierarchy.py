@@ -40,9 +40,8 @@ from planner.global_planner.replanning import Replanner
 from planner.global_planner.waypoints import ProxyWaypoints
 from planner.local.controllers import make_controller
 from planner.local.policy_io import Policy
-from planner.sim.cell_motion import CellMotion
 from planner.sim.dynamics import RobotState, Simulator
-from planner.sim.moving_cells import MovingCells
+from planner.sim.moving_cells import moving_cells_for
 
 #: Success: within this distance of the final target, a (docs/method.md §8).
 SUCCESS_RADIUS = 2.0
@@ -214,7 +213,9 @@ class Flight:
     ----------
     world : World
     scene : SceneSpec
-        Robot and flow (start and target are not used: every leg names its own).
+        Robot, flow and how the cells move (``rbc.motion``: moving cells draw their noise from
+        their own stream of ``seed``, so the same seed moves them alike under every controller
+        until a robot holds one back); start and target are not used: every leg names its own.
     start : array_like, shape (3,)
         Initial robot centre, a (a feasible point or a lattice node).
     controller : {'policy', 'greedy', 'potential'}
@@ -228,10 +229,6 @@ class Flight:
         Keep the per-step :class:`RunRecord`.
     on_step : callable, optional
         Called with the total step count after every control step.
-    motion : CellMotion, optional
-        How the cells move (:mod:`planner.sim.cell_motion`); absent or static: they stand
-        still. Moving cells draw their noise from their own stream of ``seed``, so the same
-        seed moves them alike under every controller (until a robot holds one back).
 
     Attributes
     ----------
@@ -254,12 +251,11 @@ class Flight:
     def __init__(self, world: World, scene: SceneSpec, start, controller: str = "policy",
                  policy: Optional[Policy] = None, seed: int = 0,
                  loop: Optional[LoopConfig] = None, record: bool = True,
-                 on_step: Optional[Callable[[int], None]] = None,
-                 motion: Optional[CellMotion] = None):
+                 on_step: Optional[Callable[[int], None]] = None):
         self.loop = loop or LoopConfig()
         self.controller = controller
-        self.moving = motion is not None and motion.moving
-        cells = MovingCells.for_seed(motion, scene.robot.control_dt, seed) if self.moving else None
+        cells = moving_cells_for(scene, world, seed)
+        self.moving = cells is not None
         self.sim = Simulator(world, scene.robot, scene.flow, cells=cells)
         self.ctrl = make_controller(controller, self.sim, policy)
         self.rng = np.random.default_rng(seed)
@@ -437,7 +433,6 @@ def run_hierarchical(
         Infeasible or unreachable target, start far from the lattice, lattice too large.
     """
     loop = loop or LoopConfig()
-    motion = CellMotion.from_scene(scene, world) if scene.rbc.motion.moving else None
     if plan is None:
         if planner is None:
             planner = GlobalPlanner.build(loop.known_world(world), loop.spacing,
@@ -446,7 +441,7 @@ def run_hierarchical(
     target = np.asarray(scene.target, dtype=float)
     start = plan.start_snap.point if plan.start_snap.feasible else plan.lattice_path[0]
     flight = Flight(world, scene, start, controller, policy, seed=seed, loop=loop,
-                    record=record, on_step=on_step, motion=motion)
+                    record=record, on_step=on_step)
     replan, sight = plan.replan, None
     if flight.moving and loop.global_map == "cells":
         replanner = Replanner(world, scene.target, loop.spacing, window=loop.replan_window,

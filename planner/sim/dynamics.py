@@ -141,24 +141,12 @@ def _integrate(world, fp, pos, ori, xi, eta, v_sp, dt, st, sr, collisions, n, cx
 
 
 @njit(cache=True, parallel=True)
-def _advance(world, fp, pos, ori, actions, xi, eta, v_sp, w_max, dt, st, sr, collisions):
-    """One control step for every robot, in place. xi, eta: (N, substeps, 3) standard normals.
+def _advance_turns(world, fp, pos, ori, turns, xi, eta, v_sp, w_max, dt, st, sr, collisions):
+    """One control step for every robot, in place, each steered by its world-frame turn vector
+    w1 e1 + w2 e2 (N, 3), held for the step [impl]. xi, eta: (N, substeps, 3) standard normals.
 
     Robots are independent and their noise is drawn beforehand, so the result does not depend
     on how the loop is split over threads."""
-    for n in prange(pos.shape[0]):
-        e1x, e1y, e2x, e2y, e2z = frame_scalar(ori[n, 0], ori[n, 1], ori[n, 2])
-        w1, w2 = actions[n, 0], actions[n, 1]
-        # The steering increment is fixed for the whole control step (frame held) [impl].
-        cx = w_max * dt * (w1 * e1x + w2 * e2x)
-        cy = w_max * dt * (w1 * e1y + w2 * e2y)
-        cz = w_max * dt * (w2 * e2z)
-        _integrate(world, fp, pos, ori, xi, eta, v_sp, dt, st, sr, collisions, n, cx, cy, cz)
-
-
-@njit(cache=True, parallel=True)
-def _advance_turns(world, fp, pos, ori, turns, xi, eta, v_sp, w_max, dt, st, sr, collisions):
-    """As :func:`_advance`, the steering given as world-frame turn vectors w1 e1 + w2 e2."""
     for n in prange(pos.shape[0]):
         cx = w_max * dt * turns[n, 0]
         cy = w_max * dt * turns[n, 1]
@@ -169,7 +157,7 @@ def _advance_turns(world, fp, pos, ori, turns, xi, eta, v_sp, w_max, dt, st, sr,
 @njit(cache=True)
 def turns_from_actions(ori, actions):
     """World-frame turn vectors w1 e1 + w2 e2 (N, 3) of actions (N, 2) in the authors' frame of
-    each p (N, 3), as :func:`planner.sim.dynamics.Simulator.step` steers."""
+    each p (N, 3), taken at the start of the control step: how :meth:`Simulator.step` steers."""
     out = np.empty((ori.shape[0], 3))
     for n in range(ori.shape[0]):
         e1x, e1y, e2x, e2y, e2z = frame_scalar(ori[n, 0], ori[n, 1], ori[n, 2])
@@ -252,9 +240,10 @@ class Simulator:
         """
         n = len(state)
         act = np.clip(np.asarray(actions, dtype=np.float64).reshape(n, 2), -1.0, 1.0)
+        turns = turns_from_actions(state.orientations, act)
         if self.cells is not None:
-            return self._run_among_cells(turns_from_actions(state.orientations, act), state, rng)
-        return self._run(_advance, state, act, rng)
+            return self._run_among_cells(turns, state, rng)
+        return self._run(_advance_turns, state, turns, rng)
 
     def step_turns(self, state: RobotState, turns: np.ndarray, rng: RandomSource) -> np.ndarray:
         """Advance every robot one control step, steering by world-frame turn vectors.
