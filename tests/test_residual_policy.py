@@ -12,7 +12,8 @@ import torch
 from planner.config import CellSpec, RbcSpec, RobotSpec, VesselSpec
 from planner.geometry.world import World
 from planner.local.controllers import GreedyController
-from planner.local.networks import Actor, ResidualActor, greedy_action
+from planner.local.networks import Actor
+from planner.local.residual import ResidualActor, greedy_action
 from planner.local.policy_controller import FramedPolicyController, needs_framed_controller
 from planner.local.policy_io import load_policy, save_policy
 from planner.sim.dynamics import RobotState, Simulator

@@ -294,71 +294,18 @@ class Actor(nn.Module):
         h = torch.cat([features, F.relu(self.goal(goal))], dim=1)
         return self.out(F.relu(self.merge(h)))
 
-    def finish(self, pre: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """The action from the pre-tanh outputs (B, 2): ``tanh(pre)`` (the plain actor)."""
+    def finish(self, pre: torch.Tensor, goal: torch.Tensor,
+               images: torch.Tensor | None = None) -> torch.Tensor:
+        """The action from the pre-tanh outputs (B, 2): ``tanh(pre)`` (the plain actor; a
+        residual one adds its base, which may read the images (B, W, W, W))."""
         return torch.tanh(pre)
 
-    def head(self, features: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        return self.finish(self.preactivation(features, goal), goal)
+    def head(self, features: torch.Tensor, goal: torch.Tensor,
+             images: torch.Tensor | None = None) -> torch.Tensor:
+        return self.finish(self.preactivation(features, goal), goal, images)
 
     def forward(self, images: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        return self.head(self.trunk(images), goal)
-
-
-#: The kinds of actor a policy file may hold: :class:`Actor` and :class:`ResidualActor`.
-ACTION_KINDS = ("plain", "residual")
-
-
-def greedy_action(goal: torch.Tensor, turn: float) -> torch.Tensor:
-    """Greedy's deadbeat turn read off the goal input (docs/method.md §3), shape (B, 2).
-
-    The goal input's first three entries are the target offset in the frame, scaled by a
-    positive factor, so the angle still to turn is ``atan2(|(g1, g2)|, g0)``; greedy asks for
-    all of it in one step, ``angle / turn`` along (g1, g2), saturated at length 1 (in the
-    goal-aligned frame: ``(min(1, angle / turn), 0)``). ``turn`` is the angle one step turns
-    at |w| = 1 for the training robot, rad (``w*_max · control_dt``).
-    """
-    side = goal[:, 1:3]
-    perp = torch.linalg.vector_norm(side, dim=1, keepdim=True)
-    angle = torch.atan2(perp, goal[:, 0:1])
-    size = torch.clamp(angle / turn, max=1.0)
-    return side / torch.clamp(perp, min=1e-12) * size
-
-
-class ResidualActor(Actor):
-    """μ(s) = clip_disk(a_greedy(goal) + ρ · tanh(f_θ(s))): a learned correction of greedy.
-
-    The network f_θ is the SI 3.1 actor (same layers, same state dict); its output layer
-    starts at zero, so the untrained policy *is* greedy (:func:`greedy_action`). The total
-    action is what the critic sees. It is limited to the unit disk (scaled down along its own
-    direction, not clipped per component): the disk does not depend on the frame's roll, so
-    the action turns into the same world-frame turn vector whatever roll the frame has.
-
-    Parameters
-    ----------
-    cfg : NetworkConfig
-    rho : float
-        Authority ρ of the residual (0–2; the residual alone moves an action by at most ρ).
-    turn : float
-        Angle one control step turns at |w| = 1 for the training robot, rad (default
-        w*_max Δt = 100 rad/τ × 0.02 τ = 2).
-    zero_init : bool
-        Start the output layer at zero (a fresh actor); a loaded one gets its weights.
-    """
-
-    def __init__(self, cfg: NetworkConfig = NetworkConfig(), rho: float = 0.5,
-                 turn: float = 2.0, zero_init: bool = True):
-        super().__init__(cfg)
-        self.rho = float(rho)
-        self.turn = float(turn)
-        if zero_init:
-            nn.init.zeros_(self.out.weight)
-            nn.init.zeros_(self.out.bias)
-
-    def finish(self, pre: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        total = greedy_action(goal, self.turn) + self.rho * torch.tanh(pre)
-        size = torch.linalg.vector_norm(total, dim=1, keepdim=True)
-        return total / torch.clamp(size, min=1.0)
+        return self.head(self.trunk(images), goal, images)
 
 
 class Critic(nn.Module):

@@ -12,7 +12,10 @@ plus free-form training facts. Since the goal-aligned frame (docs/method.md §1,
 ``frame`` (``authors`` | ``goal-aligned``), ``sensor_rule`` (``cells`` | ``feasible``),
 ``action`` (``plain`` | ``residual``) and ``residual_scale`` (ρ) with ``greedy_turn`` (rad per
 step at |w| = 1 for the training robot); a file without them is the first kind: the authors'
-frame, the ``cells`` rule, a plain actor.
+frame, the ``cells`` rule, a plain actor. A residual actor over another base or with a gate
+(:mod:`planner.local.residual`) also has ``residual_base`` (``greedy`` | ``potential``),
+``residual_gate`` (``always`` | ``ahead``), ``potential_k_rep`` (a) and ``potential_range``
+(a); absent, they are ``greedy``, ``always`` and the tuned gains.
 """
 
 from __future__ import annotations
@@ -26,7 +29,10 @@ import torch
 
 from planner.errors import MicrobotError, ModelError
 from planner.util.resources import default_policy_path
-from planner.local.networks import ACTION_KINDS, Actor, NetworkConfig, ResidualActor
+from planner.local.networks import Actor, NetworkConfig
+from planner.local.repulsion import PotentialGains
+from planner.local.residual import (ACTION_KINDS, RESIDUAL_BASES, RESIDUAL_GATES,
+                                    ResidualActor)
 
 FORMAT = "microbot-policy"
 DEFAULT_MODEL = default_policy_path()
@@ -99,6 +105,13 @@ def save_policy(path: str | Path, actor: Actor, sensor_pixel: float, v_sp: float
             "residual_scale": repr(float(getattr(actor, "rho", 0.0))),
             "greedy_turn": repr(float(getattr(actor, "turn", 0.0))),
         })
+    if residual and (actor.base != "greedy" or actor.gate != "always"):
+        meta.update({
+            "residual_base": actor.base,
+            "residual_gate": actor.gate,
+            "potential_k_rep": repr(float(actor.gains.k_rep)),
+            "potential_range": repr(float(actor.gains.range_a)),
+        })
     tensors = {k: v.detach().cpu().contiguous() for k, v in actor.state_dict().items()}
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp), metadata=meta)
@@ -160,7 +173,7 @@ def _load_safetensors(path: Path, expect: NetworkConfig | None) -> Policy:
         kind = _kind(meta, str(path))
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelError(f"{path}: policy metadata is incomplete or corrupt ({exc})") from None
-    actor = _build_actor(path, cfg, tensors, expect, kind)
+    actor = _build_actor(path, cfg, tensors, expect, kind, pixel)
     return Policy(actor, pixel, v_sp, w_max, radius, info, kind["frame"], kind["sensor_rule"])
 
 
@@ -173,9 +186,14 @@ def _kind(meta: dict[str, Any], source: str) -> dict[str, Any]:
         "action": str(meta.get("action", "plain")),
         "residual_scale": float(meta.get("residual_scale", 0.0)),
         "greedy_turn": float(meta.get("greedy_turn", 2.0)),
+        "residual_base": str(meta.get("residual_base", "greedy")),
+        "residual_gate": str(meta.get("residual_gate", "always")),
+        "gains": PotentialGains(float(meta.get("potential_k_rep", PotentialGains.k_rep)),
+                                float(meta.get("potential_range", PotentialGains.range_a))),
     }
     for key, allowed in (("frame", FRAMES), ("sensor_rule", SENSOR_RULES),
-                         ("action", ACTION_KINDS)):
+                         ("action", ACTION_KINDS), ("residual_base", RESIDUAL_BASES),
+                         ("residual_gate", RESIDUAL_GATES)):
         if kind[key] not in allowed:
             raise ModelError(f"{source}: policy {key} {kind[key]!r} is not one of "
                              f"{', '.join(allowed)}")
@@ -212,7 +230,7 @@ def _load_checkpoint(path: Path, expect: NetworkConfig | None) -> Policy:
         config = {**config, "greedy_turn": float(robot["w_max"]) * float(
             ckpt.get("control_dt", 0.02))}
     kind = _kind(config, str(path))
-    actor = _build_actor(path, network, ckpt["actor"], expect, kind)
+    actor = _build_actor(path, network, ckpt["actor"], expect, kind, pixel)
     return Policy(
         actor, pixel, float(robot["v_sp"]), float(robot["w_max"]), radius,
         {"updates": int(ckpt.get("updates", 0))}, kind["frame"], kind["sensor_rule"],
@@ -241,7 +259,7 @@ def checkpoint_network(ckpt: dict[str, Any], source: str = "checkpoint") -> Netw
 
 
 def _build_actor(path: Path, cfg: NetworkConfig, tensors: dict, expect: NetworkConfig | None,
-                 kind: dict[str, Any] | None = None):
+                 kind: dict[str, Any] | None = None, pixel: float = 2.5):
     if expect is not None and cfg != expect:
         diffs = [
             f"{k} {getattr(cfg, k)} (expected {getattr(expect, k)})"
@@ -249,7 +267,11 @@ def _build_actor(path: Path, cfg: NetworkConfig, tensors: dict, expect: NetworkC
         ]
         raise ModelError(f"{path}: policy was built for another network: {', '.join(diffs)}")
     if kind is not None and kind["action"] == "residual":
-        actor = ResidualActor(cfg, kind["residual_scale"], kind["greedy_turn"], zero_init=False)
+        if kind["gains"].k_rep < 0 or kind["gains"].range_a <= 0:
+            raise ModelError(f"{path}: potential gains {kind['gains']} are out of range")
+        actor = ResidualActor(cfg, kind["residual_scale"], kind["greedy_turn"], zero_init=False,
+                              base=kind["residual_base"], gate=kind["residual_gate"],
+                              gains=kind["gains"], pixel=pixel)
     else:
         actor = Actor(cfg)
     try:

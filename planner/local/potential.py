@@ -42,24 +42,13 @@ arrivals at 1.95. The greedy controller (k_rep = 0, blind) arrives in 10 of the 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from planner.local.repulsion import PotentialGains, push_table
 from planner.local.steering import effective_direction, turn_toward
 from planner.sim.dynamics import Simulator
 from planner.sim.frame import to_local
 from planner.sim.sensor import Sensor
-
-
-@dataclass(frozen=True)
-class PotentialGains:
-    """Parameters of the repulsive field (tuned values: see the module docstring)."""
-
-    k_rep: float = 16.0
-    """Repulsion gain, a (the field's strength relative to the unit attraction)."""
-    range_a: float = 6.5
-    """ρ_0: occupied voxels farther than this from the robot centre do not repel, a."""
 
 
 class PotentialController:
@@ -84,20 +73,8 @@ class PotentialController:
         self.robot = sim.robot
         self.sensor = Sensor(sim.world, width, pixel, rule="feasible")
         self.gains = gains
-        half = (width - 1) // 2
-        idx = pixel * (np.arange(width) - half)
-        grid = np.stack(np.meshgrid(idx, idx, idx, indexing="ij"), axis=-1)  # (W, W, W, 3)
-        rho = np.linalg.norm(grid, axis=-1)
-        ahead = grid[..., 0] >= 0
-        live = ahead & (rho > 0) & (rho < gains.range_a)
-        weight = np.zeros_like(rho)
-        weight[live] = (1.0 / rho[live] - 1.0 / gains.range_a) / rho[live] ** 2
-        # Per voxel: the push it gives when occupied, −weight · v̂, with the component along
-        # p (local axis 0) dropped, shape (W³, 3).
-        unit = grid / np.maximum(rho, 1e-12)[..., None]
-        push = -(weight[..., None] * unit)
-        push[..., 0] = 0.0
-        self._push = push.reshape(-1, 3)
+        # Per voxel: the push it gives when occupied, k_rep included, shape (W³, 3).
+        self._push = push_table(width, pixel, gains)
 
     def desired_local(self, images: np.ndarray, goal_local: np.ndarray) -> np.ndarray:
         """Desired directions d in the local frame, (N, 3).
@@ -111,7 +88,7 @@ class PotentialController:
         """
         g = goal_local / np.maximum(np.linalg.norm(goal_local, axis=1, keepdims=True), 1e-12)
         push = images.reshape(len(images), -1).astype(np.float64) @ self._push
-        return g + self.gains.k_rep * push
+        return g + push
 
     def act(self, positions: np.ndarray, orientations: np.ndarray,
             targets: np.ndarray) -> np.ndarray:

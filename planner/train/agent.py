@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from planner.local.networks import Actor, Critic, NetworkConfig, ResidualActor
+from planner.local.networks import Actor, Critic, NetworkConfig
+from planner.local.residual import ResidualActor
 from planner.train.rollout import train_robot
 
 
@@ -75,7 +76,8 @@ class Agent:
         if cfg.action == "residual":
             robot = train_robot(cfg)
             actor = ResidualActor(cfg.network, cfg.residual_scale,
-                                  robot.w_max * robot.control_dt)
+                                  robot.w_max * robot.control_dt, base=cfg.residual_base,
+                                  gate=cfg.residual_gate, pixel=cfg.sensor_pixel)
         return cls(cfg.network, cfg.actor_lr, cfg.critic_lr, cfg.device, actor=actor)
 
     def tensor(self, x: np.ndarray, dtype=torch.float32) -> torch.Tensor:

@@ -144,6 +144,13 @@ class TrainConfig:
     ``residual_scale · tanh(f_θ)``, the output layer started at zero (docs/method.md §5)."""
     residual_scale: float = 0.5
     """ρ, the residual's authority (``action: residual`` only)."""
+    residual_base: str = "greedy"
+    """What the residual corrects: ``greedy`` (the deadbeat turn toward the goal) or
+    ``potential`` (the same turn toward the potential field's direction, its tuned gains;
+    :mod:`planner.local.residual`)."""
+    residual_gate: str = "always"
+    """When the residual acts: ``always``, or ``ahead`` (only while a voxel ahead of the robot
+    is occupied; an empty view is flown by the base alone)."""
     actor_warmup: int = 0
     """Critic updates before the first actor step: a residual actor starts at greedy and
     should not move on a critic that has not yet learnt anything."""
@@ -152,6 +159,17 @@ class TrainConfig:
     caps_temporal: float = 0.0
     """Weight of CAPS's temporal smoothness term in the actor loss: the mean squared change
     of the world-frame turn vector w1 e1 + w2 e2 from s to s' (0: off)."""
+    guide_prob: float = 0.0
+    """Probability that an episode in an ``occluded`` world is flown by the detour guide
+    (:mod:`planner.train.guide`, which knows the cell) instead of the actor, exploration noise
+    added: its transitions are stored as demonstrations (0: never)."""
+    demo_bc: float = 0.0
+    """Weight of the Q-filtered behaviour-cloning term of the actor loss on demonstrations that
+    kept their goal, ``mean [Q(s, a_demo) > Q(s, μ(s))] |μ(s) − a_demo|²`` (Nair et al. 2018;
+    0: off)."""
+    demo_q_filter: bool = True
+    """Keep the Q-filter ``[Q(s, a_demo) > Q(s, μ(s))]`` of the cloning term (off: clone every
+    demonstration, an anchor that does not depend on the critic being right yet)."""
 
     # --- sensor and networks ---------------------------------------------------------------------
     sensor_pixel: float = 2.5
@@ -268,19 +286,20 @@ class TrainConfig:
             refuse("gamma", "must be in [0, 1)")
         if not 0 < self.tau <= 1:
             refuse("tau", "must be in (0, 1]")
-        for key in ("random_action_prob", "her_ratio"):
+        for key in ("random_action_prob", "her_ratio", "guide_prob"):
             if not 0 <= getattr(self, key) <= 1:
                 refuse(key, "must be in [0, 1]")
         if self.device not in ("cpu", "cuda"):
             refuse("device", "must be cpu or cuda")
         choices = {"frame": ("authors", "goal-aligned"), "sensor_rule": ("cells", "feasible"),
-                   "action": ("plain", "residual")}
+                   "action": ("plain", "residual"), "residual_base": ("greedy", "potential"),
+                   "residual_gate": ("always", "ahead")}
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:
                 refuse(key, f"must be one of {', '.join(allowed)}")
         if not 0 < self.residual_scale <= 2:
             refuse("residual_scale", "must be in (0, 2]")
-        for key in ("actor_warmup", "collision_cost", "caps_temporal"):
+        for key in ("actor_warmup", "collision_cost", "caps_temporal", "demo_bc"):
             if getattr(self, key) < 0:
                 refuse(key, "must be >= 0")
         # The loop waits for max(learning_starts, batch_size) transitions before updating and

@@ -22,9 +22,10 @@ from planner.train.observe import rebuild_frame
 _FIELDS = (
     "img0", "img1", "pos0", "ori0", "pos1", "ori1", "action", "goal", "step", "length", "serial",
 )
-#: Fields written since the goal-aligned frame and the collision cost; a memory saved before
-#: them reads back with e1 = 0 (unused in the authors' frame) and no collisions.
-_OPTIONAL_FIELDS = ("e10", "e11", "hits")
+#: Fields written since the goal-aligned frame, the collision cost and the guide; a memory
+#: saved before them reads back with e1 = 0 (unused in the authors' frame), no collisions and
+#: no demonstrations.
+_OPTIONAL_FIELDS = ("e10", "e11", "hits", "demo")
 
 
 @dataclass
@@ -43,6 +44,9 @@ class Batch:
     """(e1, e2) of s, each (B, 3), when the memory keeps frames (goal-aligned frame)."""
     frame1: tuple[np.ndarray, np.ndarray] | None = None
     """(e1, e2) of s'."""
+    demo: np.ndarray | None = None
+    """(B,) float32: 1 where the action is a demonstration (the guide's) for this very goal
+    (not relabelled), else 0."""
 
 
 class HindsightReplay:
@@ -90,16 +94,17 @@ class HindsightReplay:
         self.e10 = np.zeros((c, 3), np.float32)
         self.e11 = np.zeros((c, 3), np.float32)
         self.hits = np.zeros(c, np.int32)
+        self.demo = np.zeros(c, np.uint8)
         self.inserted = 0
 
     def __len__(self) -> int:
         return min(self.inserted, self.capacity)
 
     def add_episode(self, img0, pos0, ori0, action, img1, pos1, ori1, goal,
-                    e10=None, e11=None, hits=None) -> None:
+                    e10=None, e11=None, hits=None, demo=None) -> None:
         """Store one finished episode of T transitions (arrays with leading axis T);
         ``e10``/``e11`` are the frames' e1 at s and s' (goal-aligned frame), ``hits`` the
-        collisions of each step."""
+        collisions of each step, ``demo`` whether each action was the guide's."""
         t = len(action)
         if t == 0:
             return
@@ -118,6 +123,7 @@ class HindsightReplay:
         self.e10[idx] = 0.0 if e10 is None else e10
         self.e11[idx] = 0.0 if e11 is None else e11
         self.hits[idx] = 0 if hits is None else hits
+        self.demo[idx] = 0 if demo is None else demo
         self.inserted += t
 
     def _unpack(self, packed: np.ndarray) -> np.ndarray:
@@ -148,13 +154,17 @@ class HindsightReplay:
             new = self.pos1[j]
             valid &= np.linalg.norm(new - self.pos0[r], axis=1) > self.radius
             goal[np.nonzero(relabel)[0][valid]] = new[valid]
+            relabel[np.nonzero(relabel)[0][~valid]] = False  # kept its own goal
+        demo = (self.demo[idx] > 0) & ~relabel
         dist = np.linalg.norm(self.pos1[idx] - goal, axis=1)
         reward = (dist <= self.radius).astype(np.float32)
         done = reward.copy()  # reaching the goal ends the episode
         if self.collision_cost:
             reward = reward - np.float32(self.collision_cost) * (self.hits[idx] > 0)
         if self.frame == "goal-aligned":
-            return self._sample_framed(idx, goal, reward, done, rng, mirror)
+            batch = self._sample_framed(idx, goal, reward, done, rng, mirror)
+            batch.demo = demo.astype(np.float32)
+            return batch
         batch = Batch(
             img0=self._unpack(self.img0[idx]),
             goal0=goal_vector(self.pos0[idx], self.ori0[idx], goal, self.reach),
@@ -164,6 +174,7 @@ class HindsightReplay:
             img1=self._unpack(self.img1[idx]),
             goal1=goal_vector(self.pos1[idx], self.ori1[idx], goal, self.reach),
         )
+        batch.demo = demo.astype(np.float32)
         if mirror:
             mirror_batch(batch, self.ori0[idx], self.ori1[idx], rng)
         return batch

@@ -6,6 +6,8 @@ running its own episode:
 1. every robot observes (sensor image, goal input) and acts: ``a = clip(μ(s) + η_OU, -1, 1)``
    (with probability ``random_action_prob`` a uniformly random action instead);
 2. the simulator advances all robots one control step (Eq. 1, noise on);
+   A robot of an ``occluded`` world whose episode the guide flies (``guide_prob``) takes the
+   guide's turn plus the same noise instead (:mod:`planner.train.guide`);
 3. a robot within ``success_radius`` of its goal, or out of steps, ends its episode: the
    episode goes to the replay memory whole, and the robot gets a new task whose start–goal
    distance is at most D(k), k the number of episodes begun so far. A vessel's cells are
@@ -26,6 +28,7 @@ from planner.geometry.world import World
 from planner.sim.dynamics import RobotState, Simulator
 from planner.sim.sensor import Sensor
 from planner.train.config import TrainConfig, curriculum_distance
+from planner.train.guide import detour_directions, turn_actions
 from planner.train.observe import Observer
 from planner.train.replay import HindsightReplay
 from planner.train.tasks import (ANCHOR_SPACING, OrnsteinUhlenbeck, occluded_world,
@@ -124,7 +127,7 @@ def build_worlds(cfg: TrainConfig) -> list[TrainingWorld]:
 
 def _empty_episode() -> dict[str, list]:
     return {k: [] for k in ("img0", "pos0", "ori0", "action", "img1", "pos1", "ori1",
-                            "e10", "e11", "hits")}
+                            "e10", "e11", "hits", "demo")}
 
 
 class Rollout:
@@ -165,6 +168,8 @@ class Rollout:
         self.state = RobotState.create(np.zeros((n, 3)), np.tile([1.0, 0.0, 0.0], (n, 1)))
         self.goals = np.zeros((n, 3))
         self.steps = np.zeros(n, dtype=np.int64)
+        self.guided = np.zeros(n, dtype=bool)  # this episode flown by the guide
+        self.turn = train_robot(cfg).w_max * train_robot(cfg).control_dt
         self.ou = OrnsteinUhlenbeck(n, 2, cfg.ou_mean, cfg.ou_sigma, cfg.ou_theta)
         self.buffers: list[dict[str, list]] = [_empty_episode() for _ in range(n)]
         self.images = np.zeros((n,) + (cfg.network.sensor_width,) * 3, dtype=np.uint8)
@@ -203,6 +208,9 @@ class Rollout:
         self.state.orientations[slots] = heading
         self.goals[slots] = goal
         self.steps[slots] = 0
+        self.guided[slots] = False
+        if w.occluded and cfg.guide_prob:  # drawn only when asked: old runs stay bit for bit
+            self.guided[slots] = self.noise_rng.random(len(slots)) < cfg.guide_prob
         self.ou.reset(slots)
         obs = self.observer
         e1, e2 = obs.frames(start, heading, goal, None)
@@ -233,10 +241,24 @@ class Rollout:
         img0 = self.images.copy()
         e10, e20 = self.e1.copy(), self.e2.copy()
         goal_in = obs.goal_inputs(pos0, ori0, e10, e20, self.goals)
-        action = np.clip(act(img0, goal_in) + self.ou.sample(self.noise_rng), -1, 1)
+        noise = self.ou.sample(self.noise_rng)
+        action = np.clip(act(img0, goal_in) + noise, -1, 1)
+        if self.guided.any():
+            for w in self.worlds:
+                s = w.slots[self.guided[w.slots]]
+                if not len(s):
+                    continue
+                cells = [w.cells[i] for i in np.searchsorted(w.slots, s)]
+                toward = detour_directions(pos0[s], self.goals[s],
+                                           np.array([c.center for c in cells]),
+                                           np.array([c.scale for c in cells]))
+                guide = turn_actions(toward, ori0[s], e10[s], e20[s], self.turn)
+                action[s] = np.clip(guide + noise[s], -1, 1)
+        demo = self.guided.copy()
         if cfg.random_action_prob:
             explore = self.noise_rng.random(cfg.n_robots) < cfg.random_action_prob
             action[explore] = self.noise_rng.uniform(-1, 1, (int(explore.sum()), 2))
+            demo[explore] = False  # a random action demonstrates nothing
         hits = np.zeros(cfg.n_robots, dtype=np.int64)
         for w in self.worlds:
             s = w.slots
@@ -260,6 +282,7 @@ class Rollout:
             b["pos1"].append(self.state.positions[i].copy())
             b["ori1"].append(self.state.orientations[i].copy())
             b["e10"].append(e10[i]); b["e11"].append(self.e1[i].copy()); b["hits"].append(hits[i])
+            b["demo"].append(demo[i])
         dist = np.linalg.norm(self.state.positions - self.goals, axis=1)
         success = dist <= cfg.success_radius
         ended = success | (self.steps >= cfg.max_steps)
@@ -272,8 +295,10 @@ class Rollout:
                     np.stack(b["action"]), np.stack(b["img1"]), np.stack(b["pos1"]),
                     np.stack(b["ori1"]), self.goals[i],
                     e10=np.stack(b["e10"]), e11=np.stack(b["e11"]), hits=np.array(b["hits"]),
+                    demo=np.array(b["demo"]),
                 )
-                self.recent.append((bool(success[i]), int(self.steps[i])))
+                if not self.guided[i]:  # the success rate is the actor's own
+                    self.recent.append((bool(success[i]), int(self.steps[i])))
                 self.buffers[i] = _empty_episode()
             self.reset(w, finished)
         del self.recent[:-RECENT_EPISODES]

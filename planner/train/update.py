@@ -84,7 +84,10 @@ def ddpg_update(agent: Agent, batch: Batch, cfg: TrainConfig) -> dict[str, float
 
     # 3. actor loss, against the critic before its step
     if update_actor:
-        actor_loss = policy_loss(agent, img0, goal0, features.detach(), cfg)
+        demo = None
+        if cfg.demo_bc and batch.demo is not None and batch.demo.any():
+            demo = (agent.tensor(batch.demo), action, q.detach())
+        actor_loss = policy_loss(agent, img0, goal0, features.detach(), cfg, demo)
         if cfg.caps_temporal and batch.frame0 is not None:
             actor_loss = actor_loss + cfg.caps_temporal * caps_temporal(
                 agent, batch, img0, goal0, img1, goal1)
@@ -145,15 +148,28 @@ def td_target(agent: Agent, img1: torch.Tensor, goal1: torch.Tensor, reward: tor
 
 
 def policy_loss(agent: Agent, img0: torch.Tensor, goal0: torch.Tensor,
-                critic_features: torch.Tensor, cfg: TrainConfig) -> torch.Tensor:
-    """L_μ = -mean Q(s, μ(s)) + action_l2 · mean μ(s)² + preactivation_l2 · mean u(s)².
+                critic_features: torch.Tensor, cfg: TrainConfig,
+                demo: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+                ) -> torch.Tensor:
+    """L_μ = -mean Q(s, μ(s)) + action_l2 · mean μ(s)² + preactivation_l2 · mean u(s)²
+    [+ demo_bc · mean m(s) |μ(s) − a|²].
 
     ``critic_features`` are the critic's (detached) image features of s: the gradient
-    reaches only the actor's parameters.
+    reaches only the actor's parameters. ``demo`` = (is-demonstration mask (B,), stored
+    actions a (B, 2), Q(s, a) (B,)) adds the behaviour-cloning term, where m(s) keeps only
+    demonstrations the critic rates above the actor's own action (the Q-filter; with
+    ``demo_q_filter`` off, every demonstration).
     """
     pre = agent.actor.preactivation(agent.actor.trunk(img0), goal0)
-    pi = agent.actor.finish(pre, goal0)  # tanh(pre), or greedy + ρ tanh(pre) (residual)
-    loss = -agent.critic.head(critic_features, goal0, pi).mean()
+    pi = agent.actor.finish(pre, goal0, img0)  # tanh(pre), or base + ρ tanh(pre) (residual)
+    q_pi = agent.critic.head(critic_features, goal0, pi)
+    loss = -q_pi.mean()
+    if demo is not None:
+        is_demo, action, q_demo = demo
+        keep = is_demo
+        if cfg.demo_q_filter:
+            keep = keep * (q_demo > q_pi.detach()).to(is_demo.dtype)
+        loss = loss + cfg.demo_bc * (keep * (pi - action).square().sum(dim=1)).mean()
     if cfg.action_l2:
         loss = loss + cfg.action_l2 * pi.square().mean()
     if cfg.preactivation_l2:

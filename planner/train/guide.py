@@ -1,0 +1,75 @@
+"""A privileged guide for the occluded training tasks: demonstrations of the detour.
+
+An occluded task (:func:`planner.train.tasks.sample_occluded`) hides the goal behind one
+roughly face-on cell. The actor sees the cell only in its image; the guide *knows* the cell
+(centre c, scale s) and flies round its rim:
+
+    l = (g − c) / |g − c|            the side of the cell the goal is on
+    v = r − c,  v⊥ = v − (v·l) l     where the robot is, across that line
+    R = 4 s + 1 + margin             the inflated cell's radius and a margin, a
+
+- while the robot is short of the cell's far side, ``v·l < R / 2``, and within ``R`` of the
+  line through c along l, it turns toward the rim point ``c + R v̂⊥ + (R / 2) l`` on its own
+  side (v̂⊥ any unit vector ⊥ l when it is on the line);
+- otherwise it turns toward the goal.
+
+Each turn is greedy's deadbeat turn (the whole remaining angle, saturated at |w| = 1), in the
+robot's own frame (p, e1, e2). Episodes flown by the guide (with the rollout's exploration
+noise) go to the replay memory marked as demonstrations: DDPG learns from them off-policy, and
+the actor loss may add a Q-filtered behaviour-cloning term on them (Nair et al. 2018,
+:func:`planner.train.update.policy_loss`). The guide only trains; it never flies in use.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Clearance kept beyond the inflated cell's rim, a (of 0.5, 1.5, 2.5, 4, 6 and 8 a, 4 a flew 200
+#: noisy occluded tasks best: all arrived, in a median 22 steps).
+GUIDE_MARGIN = 4.0
+
+
+def detour_directions(positions: np.ndarray, goals: np.ndarray, centres: np.ndarray,
+                      scales: np.ndarray, margin: float = GUIDE_MARGIN) -> np.ndarray:
+    """Where the guide wants to fly, world frame, shape (N, 3) (module docstring).
+
+    Parameters
+    ----------
+    positions, goals, centres : ndarray, shape (N, 3)
+        Robot centres, goals and occluding cell centres, a.
+    scales : ndarray, shape (N,)
+        Cell scales s (8 s a across).
+    margin : float
+        Clearance beyond the inflated rim, a.
+    """
+    r = np.asarray(positions, dtype=np.float64)
+    g = np.asarray(goals, dtype=np.float64)
+    c = np.asarray(centres, dtype=np.float64)
+    radius = 4.0 * np.asarray(scales, dtype=np.float64) + 1.0 + margin
+    line = g - c
+    line /= np.maximum(np.linalg.norm(line, axis=1, keepdims=True), 1e-12)
+    v = r - c
+    along = (v * line).sum(axis=1)
+    across = v - along[:, None] * line
+    size = np.linalg.norm(across, axis=1)
+    # On the line itself any side will do: a fixed one, perpendicular to l.
+    fallback = np.cross(line, np.where(np.abs(line[:, :1]) < 0.9, [[1.0, 0.0, 0.0]],
+                                       [[0.0, 1.0, 0.0]]))
+    side = np.where((size > 1e-6)[:, None], across / np.maximum(size, 1e-12)[:, None],
+                    fallback / np.linalg.norm(fallback, axis=1, keepdims=True))
+    blocked = (along < 0.5 * radius) & (size < radius)
+    rim = c + radius[:, None] * side + 0.5 * radius[:, None] * line
+    return np.where(blocked[:, None], rim - r, g - r)
+
+
+def turn_actions(directions: np.ndarray, p: np.ndarray, e1: np.ndarray, e2: np.ndarray,
+                 turn: float) -> np.ndarray:
+    """Greedy's deadbeat turn toward world ``directions`` (N, 3) as actions (N, 2) in the
+    frames (p, e1, e2): along the part of the direction ⊥ p, of size min(1, angle / turn)
+    (``turn``: rad per step at |w| = 1)."""
+    d = np.asarray(directions, dtype=np.float64)
+    ahead = (d * p).sum(axis=1)
+    side = np.stack([(d * e1).sum(axis=1), (d * e2).sum(axis=1)], axis=1)
+    perp = np.linalg.norm(side, axis=1)
+    size = np.minimum(1.0, np.arctan2(perp, ahead) / turn)
+    return side / np.maximum(perp, 1e-12)[:, None] * size[:, None]
