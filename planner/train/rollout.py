@@ -4,10 +4,10 @@
 running its own episode:
 
 1. every robot observes (sensor image, goal input) and acts: ``a = clip(μ(s) + η_OU, -1, 1)``
-   (with probability ``random_action_prob`` a uniformly random action instead);
+   (with probability ``random_action_prob`` a uniformly random action instead); a robot of an
+   ``occluded`` world whose episode the guide flies (``guide_prob``) takes the guide's turn
+   plus the same noise instead of μ(s) (:mod:`planner.train.guide`);
 2. the simulator advances all robots one control step (Eq. 1, noise on);
-   A robot of an ``occluded`` world whose episode the guide flies (``guide_prob``) takes the
-   guide's turn plus the same noise instead (:mod:`planner.train.guide`);
 3. a robot within ``success_radius`` of its goal, or out of steps, ends its episode: the
    episode goes to the replay memory whole, and the robot gets a new task whose start–goal
    distance is at most D(k), k the number of episodes begun so far. A vessel's cells are
@@ -169,7 +169,8 @@ class Rollout:
         self.goals = np.zeros((n, 3))
         self.steps = np.zeros(n, dtype=np.int64)
         self.guided = np.zeros(n, dtype=bool)  # this episode flown by the guide
-        self.turn = train_robot(cfg).w_max * train_robot(cfg).control_dt
+        robot = train_robot(cfg)
+        self.turn = robot.w_max * robot.control_dt  # rad per step at |w| = 1
         self.ou = OrnsteinUhlenbeck(n, 2, cfg.ou_mean, cfg.ou_sigma, cfg.ou_theta)
         self.buffers: list[dict[str, list]] = [_empty_episode() for _ in range(n)]
         self.images = np.zeros((n,) + (cfg.network.sensor_width,) * 3, dtype=np.uint8)
