@@ -112,3 +112,19 @@ def test_potential_residual_training_smoke(tmp_path):
         actor = load_policy(tmp_path / "run" / name).actor
         assert (actor.base, actor.gate) == ("potential", "ahead")
     assert math.isfinite(float(actor.out.weight.detach().abs().sum()))
+
+
+def test_negative_potential_gain_is_a_model_error(tmp_path):
+    from safetensors.torch import load_file, safe_open, save_file
+
+    path = tmp_path / "p.safetensors"
+    save_policy(path, ResidualActor(base="potential"), 2.5, 100.0, 100.0, 2.0,
+                frame="goal-aligned", sensor_rule="feasible")
+    with safe_open(str(path), "pt") as f:
+        meta = dict(f.metadata())
+    meta["potential_k_rep"] = "-1"
+    save_file(load_file(str(path)), str(path), metadata=meta)
+    with pytest.raises(ModelError, match="k_rep"):
+        load_policy(path)
+    with pytest.raises(ValueError, match="k_rep"):
+        PotentialGains(-1.0, 6.5)

@@ -267,8 +267,6 @@ def _build_actor(path: Path, cfg: NetworkConfig, tensors: dict, expect: NetworkC
         ]
         raise ModelError(f"{path}: policy was built for another network: {', '.join(diffs)}")
     if kind is not None and kind["action"] == "residual":
-        if kind["gains"].k_rep < 0 or kind["gains"].range_a <= 0:
-            raise ModelError(f"{path}: potential gains {kind['gains']} are out of range")
         actor = ResidualActor(cfg, kind["residual_scale"], kind["greedy_turn"], zero_init=False,
                               base=kind["residual_base"], gate=kind["residual_gate"],
                               gains=kind["gains"], pixel=pixel)

@@ -67,8 +67,6 @@ class PotentialController:
 
     def __init__(self, sim: Simulator, width: int = 11, pixel: float = 2.5,
                  gains: PotentialGains = PotentialGains()):
-        if gains.k_rep < 0 or gains.range_a <= 0:
-            raise ValueError(f"potential gains: need k_rep >= 0 and range_a > 0 (got {gains})")
         self.sim = sim
         self.robot = sim.robot
         self.sensor = Sensor(sim.world, width, pixel, rule="feasible")

@@ -26,6 +26,11 @@ class PotentialGains:
     range_a: float = 6.5
     """ρ_0: occupied voxels farther than this from the robot centre do not repel, a."""
 
+    def __post_init__(self):
+        if not (self.k_rep >= 0 and self.range_a > 0):
+            raise ValueError(f"potential gains: need k_rep >= 0 and range_a > 0 (got "
+                             f"k_rep={self.k_rep}, range_a={self.range_a})")
+
 
 def voxel_offsets(width: int, pixel: float) -> np.ndarray:
     """Offsets v of the voxel centres from the robot, (W, W, W, 3), a, in the image's frame

@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from planner.sim.frame import frame_components
+
 #: Clearance kept beyond the inflated cell's rim, a (of 0.5, 1.5, 2.5, 4, 6 and 8 a, 4 a flew 200
 #: noisy occluded tasks best: all arrived, in a median 22 steps).
 GUIDE_MARGIN = 4.0
@@ -67,9 +69,8 @@ def turn_actions(directions: np.ndarray, p: np.ndarray, e1: np.ndarray, e2: np.n
     """Greedy's deadbeat turn toward world ``directions`` (N, 3) as actions (N, 2) in the
     frames (p, e1, e2): along the part of the direction ⊥ p, of size min(1, angle / turn)
     (``turn``: rad per step at |w| = 1)."""
-    d = np.asarray(directions, dtype=np.float64)
-    ahead = (d * p).sum(axis=1)
-    side = np.stack([(d * e1).sum(axis=1), (d * e2).sum(axis=1)], axis=1)
+    local = frame_components(directions, p, e1, e2)
+    ahead, side = local[:, 0], local[:, 1:]
     perp = np.linalg.norm(side, axis=1)
     size = np.minimum(1.0, np.arctan2(perp, ahead) / turn)
     return side / np.maximum(perp, 1e-12)[:, None] * size[:, None]
