@@ -83,16 +83,20 @@ def test_potential_residual_metadata_round_trip(tmp_path):
     assert (actor.base, actor.gate) == ("greedy", "always")
 
 
-def test_unknown_residual_base_is_a_model_error(tmp_path):
+def _potential_policy_with(path, **metadata):
+    """A potential-residual policy file with some metadata entries replaced."""
     from safetensors.torch import load_file, safe_open, save_file
 
-    path = tmp_path / "p.safetensors"
     save_policy(path, ResidualActor(base="potential"), 2.5, 100.0, 100.0, 2.0,
                 frame="goal-aligned", sensor_rule="feasible")
     with safe_open(str(path), "pt") as f:
         meta = dict(f.metadata())
-    meta["residual_base"] = "magic"
-    save_file(load_file(str(path)), str(path), metadata=meta)
+    save_file(load_file(str(path)), str(path), metadata={**meta, **metadata})
+
+
+def test_unknown_residual_base_is_a_model_error(tmp_path):
+    path = tmp_path / "p.safetensors"
+    _potential_policy_with(path, residual_base="magic")
     with pytest.raises(ModelError, match="residual_base"):
         load_policy(path)
 
@@ -115,15 +119,8 @@ def test_potential_residual_training_smoke(tmp_path):
 
 
 def test_negative_potential_gain_is_a_model_error(tmp_path):
-    from safetensors.torch import load_file, safe_open, save_file
-
     path = tmp_path / "p.safetensors"
-    save_policy(path, ResidualActor(base="potential"), 2.5, 100.0, 100.0, 2.0,
-                frame="goal-aligned", sensor_rule="feasible")
-    with safe_open(str(path), "pt") as f:
-        meta = dict(f.metadata())
-    meta["potential_k_rep"] = "-1"
-    save_file(load_file(str(path)), str(path), metadata=meta)
+    _potential_policy_with(path, potential_k_rep="-1")
     with pytest.raises(ModelError, match="k_rep"):
         load_policy(path)
     with pytest.raises(ValueError, match="k_rep"):
