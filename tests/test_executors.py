@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
+import sys
+import textwrap
 
 import pytest
 from typer.testing import CliRunner
@@ -61,6 +64,35 @@ def _pairs(*extra):
     result = json.loads(res.stdout)
     del result["summary"]["build_seconds"]  # wall time: the one field that may differ
     return result
+
+
+def test_process_workers_compile_when_the_main_module_loaded_numba(tmp_path):
+    # A spawned worker re-imports the parent's main module; the CLI's loads numba, so numba's
+    # pool is sized before the worker starts, and a job that then compiles anything new used
+    # to fail ("Cannot set NUMBA_NUM_THREADS ... once the threads have been launched").
+    (tmp_path / "jobs.py").write_text(textwrap.dedent("""
+        def compile_fresh(x):
+            import numba
+
+            @numba.njit
+            def plus_one(y):
+                return y + 1
+
+            return plus_one(x), numba.get_num_threads()
+    """))
+    (tmp_path / "main.py").write_text(textwrap.dedent("""
+        import numba  # as the CLI's entry point does, through the planner
+        from jobs import compile_fresh
+        from planner.evaluation.executors import run_jobs
+
+        if __name__ == "__main__":
+            print(run_jobs(compile_fresh, [1, 2], backend="process", workers=1))
+    """))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+    done = subprocess.run([sys.executable, "main.py"], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == "[(2, 1), (3, 1)]"
 
 
 def test_process_backend_gives_the_serial_json():

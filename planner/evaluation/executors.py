@@ -10,6 +10,7 @@ thread: parallelism comes from the workers.
 from __future__ import annotations
 
 import os
+import sys
 from typing import Any, Callable, Optional, Sequence
 
 from planner.errors import MicrobotError
@@ -22,9 +23,13 @@ class JobError(RuntimeError):
 
 
 def _worker_init() -> None:
-    # The variable reaches a fresh process before numba loads; a Ray worker may have loaded
-    # it already (unpickling the job imports the planner), so set the live pool too.
-    os.environ["NUMBA_NUM_THREADS"] = "1"
+    # The variable sizes numba's pool only if it reaches the process before numba loads. Where
+    # numba is loaded already (a spawned worker re-imports the parent's main module, the CLI;
+    # unpickling a Ray job imports the planner) it must stay as numba read it: numba re-reads
+    # its environment at every compile and refuses a pool size that changed after launch. The
+    # live pool is masked down to one thread instead.
+    if "numba" not in sys.modules:
+        os.environ["NUMBA_NUM_THREADS"] = "1"
     import numba
     import torch
 
