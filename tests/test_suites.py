@@ -97,3 +97,10 @@ def test_evaluate_summary_is_the_statistics_of_its_rows(tmp_path):
     expected = summary_stats(records)
     for key, value in expected.items():
         assert suite[key] == pytest.approx(value, rel=1e-12, nan_ok=True), key
+
+
+def test_evaluate_help_names_every_suite():
+    out = CliRunner().invoke(app, ["evaluate", "--help"], env={"COLUMNS": "400"},
+                             terminal_width=400).output
+    listed = " ".join(out.split())  # the option's help, whatever the wrapping
+    assert all(name in listed for name in SUITES), [n for n in SUITES if n not in listed]

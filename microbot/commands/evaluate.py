@@ -26,8 +26,8 @@ CONTROLLER_SETS = {
 def evaluate(
     suite: Optional[List[str]] = typer.Option(
         None, "--suite", help="Suite to run (repeatable): free-8, free-flow, free-ratio, "
-        "straight, curved, vessel-flow, and the sensing suites occluded, blind, lookahead. "
-        "Default: all."),
+        "straight, curved, vessel-flow, the sensing suites occluded, blind, lookahead, and "
+        "moving (cells carried by the flow), network (branching vessels). Default: all."),
     seeds: Optional[int] = typer.Option(None, "--seeds", help="Runs per configuration "
                                         "(default: the protocol's 5, 10 or 20)."),
     controller: str = typer.Option("both", "--controller", help="policy, greedy, potential, "
