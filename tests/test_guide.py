@@ -10,9 +10,10 @@ import torch
 from planner.config import RobotSpec
 from planner.sim.dynamics import RobotState, Simulator
 from planner.sim.frame import goal_aligned_frame
-from planner.train.guide import detour_directions, turn_actions
+from planner.train.env import scene_world
+from planner.train.guide import PathGuide, detour_directions, turn_actions
 from planner.train.replay import HindsightReplay
-from planner.train.tasks import occluded_world, sample_occluded
+from planner.train.tasks import occluded_world, sample_blocked, sample_occluded, segment_blocked
 
 
 def test_guide_flies_round_the_occluding_cell():
@@ -35,6 +36,32 @@ def test_guide_flies_round_the_occluding_cell():
         sim.step_turns(state, a[:, :1] * e1 + a[:, 1:] * e2, rng)
         arrived |= np.linalg.norm(state.positions - goal, axis=1) < 2.0
     assert arrived.mean() >= 0.95
+
+
+def test_path_guide_flies_blocked_vessel_tasks_round_the_cells():
+    # The narrowest training vessel (R 12, 10 % cells), goals 12-30 a away behind its cells:
+    # the global layer's path, flown toward its sight proxies with noise on, gets there.
+    world, robot, _ = scene_world("data/train-r12-f10.yaml")
+    rng = np.random.default_rng(3)
+    n = 24
+    start, heading, goal = sample_blocked(world, n, 30.0, 12.0, rng)
+    assert segment_blocked(world, start, goal).all()
+    guide = PathGuide(world)
+    planned = np.array([guide.start(i, start[i], goal[i]) for i in range(n)])
+    assert planned.mean() >= 0.9
+    sim = Simulator(world, robot)
+    state = RobotState.create(start[planned], heading[planned])
+    slots, target = np.nonzero(planned)[0], goal[planned]
+    arrived = np.zeros(len(slots), dtype=bool)
+    e1 = None
+    for _ in range(100):
+        p = state.orientations
+        e1, e2 = goal_aligned_frame(p, target - state.positions, e1)
+        a = turn_actions(guide.directions(slots, state.positions), p, e1, e2, 2.0)
+        a[arrived] = 0.0
+        sim.step_turns(state, a[:, :1] * e1 + a[:, 1:] * e2, rng)
+        arrived |= np.linalg.norm(state.positions - target, axis=1) < 2.0
+    assert arrived.mean() >= 0.9
 
 
 def test_guide_aims_at_the_rim_then_at_the_goal():
@@ -88,3 +115,28 @@ def test_behaviour_cloning_is_q_filtered():
     rated_above = policy_loss(agent, img, goal, feats, cfg, (mask, action, q_pi + 1.0))
     assert torch.isclose(rated_below, base)  # the critic prefers the actor: no cloning
     assert torch.isclose(rated_above - base, torch.tensor(2 * (2 * 0.5**2) / 4))  # two of four, 0.5 off on both axes
+
+
+def test_blocked_world_tasks_are_hidden_and_flown_as_demonstrations():
+    from planner.train.config import TrainConfig
+    from planner.train.rollout import Rollout, build_worlds
+
+    cfg = TrainConfig.from_dict({
+        "environments": ["blocked:data/train-r12-f10.yaml", "data/train-r12-f10.yaml"],
+        "n_robots": 6, "guide_prob": 1.0, "random_action_prob": 0.0, "max_steps": 40,
+        "frame": "goal-aligned", "sensor_rule": "feasible"})
+    worlds = build_worlds(cfg)
+    assert [w.blocked for w in worlds] == [True, False] and worlds[1].guide is None
+    replay = HindsightReplay(5000, 11, 13.75, 2.0, frame="goal-aligned")
+    rollout = Rollout(cfg, worlds, replay, *(np.random.default_rng(s) for s in (0, 1, 2)))
+    rollout.step(lambda images, goals: np.zeros((len(images), 2)))
+    blocked, plain = worlds[0].slots, worlds[1].slots
+    starts = np.array([rollout.buffers[i]["pos0"][0] for i in blocked])
+    assert segment_blocked(worlds[0].world, starts, rollout.goals[blocked]).all()
+    assert rollout.guided[blocked].all() and not rollout.guided[plain].any()
+    for _ in range(60):
+        rollout.step(lambda images, goals: np.zeros((len(images), 2)))
+    n = len(replay)
+    assert n > 0
+    # the guided robots' transitions are demonstrations, the actor's own are not
+    assert 0 < replay.demo[:n].mean() < 1

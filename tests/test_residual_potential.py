@@ -69,13 +69,44 @@ def test_ahead_gate_keeps_an_empty_view_to_the_base():
     assert mask[5:].any() and not mask[:5].any()
 
 
+def test_clear_gate_flies_greedy_wherever_the_way_to_the_goal_is_free():
+    torch.manual_seed(2)
+    actor = ResidualActor(rho=0.5, turn=2.0, base="potential", gate="clear")
+    torch.nn.init.constant_(actor.out.bias, 3.0)  # a large correction, wherever it acts
+    actor.eval()
+    ahead = ResidualActor(rho=0.5, turn=2.0, base="potential", gate="ahead")
+    ahead.load_state_dict(actor.state_dict())
+    ahead.eval()
+    # goal 10 a dead ahead (the input is the offset over the reach 13.75 a), and a goal 10 a
+    # away 60° off to the side (e1)
+    side = [math.cos(math.pi / 3), math.sin(math.pi / 3), 0.0]
+    rows = [[1, 0, 0], [1, 0, 0], [1, 0, 0], [1, 0, 0], side]
+    goal = torch.tensor([[*(10.0 / 13.75 * np.array(r)), 0.0, 0.0, 1.0] for r in rows],
+                        dtype=torch.float32)
+    images = torch.zeros((5, 11, 11, 11), dtype=torch.uint8)
+    images[1, 7, 7, 5] = 1  # 5 a ahead, 5 a aside: repels, but off the way (corridor 2.17 a)
+    images[2, 8, 5, 5] = 1  # 7.5 a ahead on the way
+    images[3, 10, 5, 5] = 1  # on the line but 12.5 a ahead, past the goal
+    images[4, 7, 5, 5] = 1  # dead ahead, but the goal is off to the side: not in the way
+    out = actor(images, goal).detach().numpy()
+    greedy = ResidualActor(rho=0.5, turn=2.0).eval()(images, goal).detach().numpy()
+    assert np.array_equal(out[[0, 1, 3, 4]], greedy[[0, 1, 3, 4]])
+    assert np.abs(out[2] - greedy[2]).max() > 0.3
+    # the ahead gate acts on every row with a voxel ahead
+    out_ahead = ahead(images, goal).detach().numpy()
+    assert all(np.abs(out_ahead[i] - greedy[i]).max() > 0.3 for i in (1, 2, 3, 4))
+    assert np.array_equal(actor.gate_of(images, goal).flatten().numpy(), [0, 0, 1, 0, 0])
+
+
 def test_potential_residual_metadata_round_trip(tmp_path):
     path = tmp_path / "p.safetensors"
     gains = PotentialGains(12.0, 8.0)
-    save_policy(path, ResidualActor(rho=0.3, base="potential", gate="ahead", gains=gains),
-                2.5, 100.0, 100.0, 2.0, frame="goal-aligned", sensor_rule="feasible")
-    actor = load_policy(path).actor
-    assert (actor.base, actor.gate, actor.gains, actor.rho) == ("potential", "ahead", gains, 0.3)
+    for gate in ("ahead", "clear"):
+        save_policy(path, ResidualActor(rho=0.3, base="potential", gate=gate, gains=gains),
+                    2.5, 100.0, 100.0, 2.0, frame="goal-aligned", sensor_rule="feasible")
+        actor = load_policy(path).actor
+        assert (actor.base, actor.gate, actor.gains, actor.rho) == ("potential", gate, gains,
+                                                                     0.3)
     # an old residual file (no base/gate keys) is still greedy, always
     save_policy(path, ResidualActor(rho=0.3), 2.5, 100.0, 100.0, 2.0,
                 frame="goal-aligned", sensor_rule="feasible")

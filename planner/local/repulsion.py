@@ -68,3 +68,10 @@ def ahead_mask(width: int, pixel: float) -> np.ndarray:
     grid = voxel_offsets(width, pixel)
     rho = np.linalg.norm(grid, axis=-1)
     return ((grid[..., 0] >= 0) & (rho <= 0.5 * width * pixel)).reshape(-1)
+
+
+def corridor_radius(pixel: float) -> float:
+    """Radius of the corridor round the straight line to the goal that the residual actor's
+    ``clear`` gate looks along, a: half the diagonal of a voxel of edge ``pixel``, so every
+    voxel the line passes through has its centre inside it."""
+    return 0.5 * np.sqrt(3.0) * pixel

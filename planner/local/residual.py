@@ -11,9 +11,15 @@ so an untrained residual actor *is* its base. Two bases:
   off the image with the table of :mod:`planner.local.repulsion` (the ``potential`` controller's
   law, computed in torch so the critic's gradient reaches f_θ through the total action).
 
-Two gates: ``always`` (1), or ``ahead``: 1 when any voxel ahead of the robot within the
-sensor's half-width is occupied, else 0. With the ``ahead`` gate an empty view is flown by the
-base alone, exactly: the learned part cannot make the robot weave in the open.
+Three gates: ``always`` (1); ``ahead``: 1 when any voxel ahead of the robot within the
+sensor's half-width is occupied, else 0; ``clear``: 1 when an occupied voxel lies on the way to
+the goal (its centre within :func:`~planner.local.repulsion.corridor_radius` of the straight
+line from the robot to the goal, clipped at the sensor's reach), else 0 — and where it is 0
+the action is greedy's, base or not. With the ``ahead`` gate an empty view is flown by the
+base alone (which with nothing ahead is greedy), exactly: the learned part cannot make the
+robot weave in the open. The ``clear`` gate goes further: wherever the way to the goal is free
+(the global layer's proxies in plain sight) the robot flies greedy's turn, exactly, so the
+base's repulsion from cells beside the way costs no time either.
 
 The total action is limited to the unit disk (scaled along its own direction, not clipped
 per component), which does not depend on the frame's roll. Both bases saturate on the disk
@@ -27,14 +33,15 @@ import torch
 from torch import nn
 
 from planner.local.networks import Actor, NetworkConfig
-from planner.local.repulsion import PotentialGains, ahead_mask, push_table
+from planner.local.repulsion import (PotentialGains, ahead_mask, corridor_radius, push_table,
+                                     voxel_offsets)
 
 #: The kinds of actor a policy file may hold: :class:`Actor` and :class:`ResidualActor`.
 ACTION_KINDS = ("plain", "residual")
 #: What a residual actor corrects.
 RESIDUAL_BASES = ("greedy", "potential")
 #: When its correction acts.
-RESIDUAL_GATES = ("always", "ahead")
+RESIDUAL_GATES = ("always", "ahead", "clear")
 
 
 def turn_action(direction: torch.Tensor, turn: float) -> torch.Tensor:
@@ -75,7 +82,7 @@ class ResidualActor(Actor):
     zero_init : bool
         Start the output layer at zero (a fresh actor); a loaded one gets its weights.
     base : {'greedy', 'potential'}
-    gate : {'always', 'ahead'}
+    gate : {'always', 'ahead', 'clear'}
     gains : PotentialGains
         The potential base's field (default: the ``potential`` controller's tuned gains).
     pixel : float
@@ -103,6 +110,12 @@ class ResidualActor(Actor):
         if gate == "ahead":
             self.register_buffer("ahead", torch.tensor(ahead_mask(width, pixel),
                                                        dtype=torch.float32), persistent=False)
+        if gate == "clear":
+            self.register_buffer("offsets", torch.tensor(
+                voxel_offsets(width, pixel).reshape(-1, 3), dtype=torch.float32),
+                persistent=False)
+            self.reach = 0.5 * width * self.pixel
+            self.corridor = corridor_radius(self.pixel)
         if zero_init:
             nn.init.zeros_(self.out.weight)
             nn.init.zeros_(self.out.bias)
@@ -116,17 +129,32 @@ class ResidualActor(Actor):
         flat = images.reshape(len(images), -1).to(self.push.dtype)
         return turn_action(g + flat @ self.push, self.turn)
 
-    def gate_of(self, images: torch.Tensor | None) -> torch.Tensor | float:
-        """gate(s): 1, or (B, 1) of 0/1 (any occupied voxel ahead)."""
+    def gate_of(self, images: torch.Tensor | None,
+                goal: torch.Tensor | None = None) -> torch.Tensor | float:
+        """gate(s): 1, or (B, 1) of 0/1 (an occupied voxel ahead, or on the way to the goal)."""
         if self.gate == "always":
             return 1.0
-        flat = images.reshape(len(images), -1).to(self.ahead.dtype)
-        return (flat @ self.ahead > 0).to(flat.dtype)[:, None]
+        if self.gate == "ahead":
+            flat = images.reshape(len(images), -1).to(self.ahead.dtype)
+            return (flat @ self.ahead > 0).to(flat.dtype)[:, None]
+        occupied = images.reshape(len(images), -1) > 0
+        g = goal[:, 0:3].to(self.offsets.dtype)
+        # The goal input is the frame offset clipped to the reach and divided by it.
+        length = torch.linalg.vector_norm(g, dim=1, keepdim=True)
+        along = self.offsets @ (g / torch.clamp(length, min=1e-12)).T      # (W³, B)
+        across2 = (self.offsets ** 2).sum(dim=1, keepdim=True) - along ** 2
+        way = ((along >= 0) & (along <= (length * self.reach).T)
+               & (across2 <= self.corridor ** 2)).T                       # (B, W³)
+        return (occupied & way).any(dim=1, keepdim=True).to(g.dtype)
 
     def finish(self, pre: torch.Tensor, goal: torch.Tensor,
                images: torch.Tensor | None = None) -> torch.Tensor:
         if images is None and (self.base != "greedy" or self.gate != "always"):
             raise ValueError("this residual actor reads its base or gate off the images")
-        total = self.base_action(goal, images) + self.gate_of(images) * self.rho * torch.tanh(pre)
+        gate = self.gate_of(images, goal)
+        total = self.base_action(goal, images) + gate * self.rho * torch.tanh(pre)
         size = torch.linalg.vector_norm(total, dim=1, keepdim=True)
-        return total / torch.clamp(size, min=1.0)
+        total = total / torch.clamp(size, min=1.0)
+        if self.gate == "clear":
+            return torch.where(gate > 0, total, greedy_action(goal, self.turn))
+        return total

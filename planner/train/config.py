@@ -18,6 +18,7 @@ import yaml
 
 from planner.errors import MicrobotError
 from planner.local.networks import NetworkConfig
+from planner.local.residual import RESIDUAL_GATES
 from planner.util.textfile import read_text
 
 #: The SI's training environments: five cylinders of height 100 and free space.
@@ -50,8 +51,9 @@ class TrainConfig:
     # --- environments and tasks ----------------------------------------------------------------
     environments: tuple[str, ...] = SI_ENVIRONMENTS
     """Scene files (or ``free``, or ``occluded``: free space where each robot's goal, 12–30 a
-    away, hides behind a cell of its own on the straight line; planner.train.tasks) to train
-    in; robots are spread evenly over them."""
+    away, hides behind a cell of its own on the straight line; planner.train.tasks; or
+    ``blocked:`` and a scene file: that vessel with tasks whose straight line its cells or
+    wall block) to train in; robots are spread evenly over them."""
     reseed_every: int = 2000
     """Re-place a vessel's cells with a fresh seed every this many episodes in it (0: never),
     so the policy sees new cell layouts rather than memorising a few."""
@@ -149,8 +151,9 @@ class TrainConfig:
     ``potential`` (the same turn toward the potential field's direction, its tuned gains;
     :mod:`planner.local.residual`)."""
     residual_gate: str = "always"
-    """When the residual acts: ``always``, or ``ahead`` (only while a voxel ahead of the robot
-    is occupied; an empty view is flown by the base alone)."""
+    """When the residual acts: ``always``; ``ahead`` (only while a voxel ahead of the robot
+    is occupied; an empty view is flown by the base alone); or ``clear`` (only while an
+    occupied voxel lies on the straight way to the goal; elsewhere greedy's turn)."""
     actor_warmup: int = 0
     """Critic updates before the first actor step: a residual actor starts at greedy and
     should not move on a critic that has not yet learnt anything."""
@@ -160,9 +163,10 @@ class TrainConfig:
     """Weight of CAPS's temporal smoothness term in the actor loss: the mean squared change
     of the world-frame turn vector w1 e1 + w2 e2 from s to s' (0: off)."""
     guide_prob: float = 0.0
-    """Probability that an episode in an ``occluded`` world is flown by the detour guide
-    (:mod:`planner.train.guide`, which knows the cell) instead of the actor, exploration noise
-    added: its transitions are stored as demonstrations (0: never)."""
+    """Probability that an episode in an ``occluded`` or ``blocked:`` world is flown by a
+    guide (:mod:`planner.train.guide`: the detour round the known cell, or the global layer's
+    path round the vessel's cells) instead of the actor, exploration noise added: its
+    transitions are stored as demonstrations (0: never)."""
     demo_bc: float = 0.0
     """Weight of the Q-filtered behaviour-cloning term of the actor loss on demonstrations that
     kept their goal, ``mean [Q(s, a_demo) > Q(s, μ(s))] |μ(s) − a_demo|²`` (Nair et al. 2018;
@@ -293,7 +297,7 @@ class TrainConfig:
             refuse("device", "must be cpu or cuda")
         choices = {"frame": ("authors", "goal-aligned"), "sensor_rule": ("cells", "feasible"),
                    "action": ("plain", "residual"), "residual_base": ("greedy", "potential"),
-                   "residual_gate": ("always", "ahead")}
+                   "residual_gate": RESIDUAL_GATES}
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:
                 refuse(key, f"must be one of {', '.join(allowed)}")

@@ -1,4 +1,13 @@
-"""A privileged guide for the occluded training tasks: demonstrations of the detour.
+"""Privileged guides for the training tasks whose goal is hidden: demonstrations of the detour.
+
+Two guides, each knowing what the actor sees only in its image:
+
+- :func:`detour_directions`, for the occluded tasks (free space, one cell);
+- :class:`PathGuide`, for the blocked tasks of a vessel (its cells): it flies the global
+  layer's clearance-aware guide path round the cells, planned on the cells the training world
+  holds, toward its ``sight`` proxies (docs/method.md §6) — what the robot would do if the
+  global layer had imaged the cells, while the actor is trained for a global layer that did
+  not.
 
 An occluded task (:func:`planner.train.tasks.sample_occluded`) hides the goal behind one
 roughly face-on cell. The actor sees the cell only in its image; the guide *knows* the cell
@@ -24,6 +33,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from planner.errors import PlanningError
+from planner.global_planner.planner import GlobalPlanner
+from planner.global_planner.waypoints import ProxyWaypoints
 from planner.sim.frame import frame_components
 
 #: Clearance kept beyond the inflated cell's rim, a (of 0.5, 1.5, 2.5, 4, 6 and 8 a, 4 a flew 200
@@ -74,3 +86,46 @@ def turn_actions(directions: np.ndarray, p: np.ndarray, e1: np.ndarray, e2: np.n
     perp = np.linalg.norm(side, axis=1)
     size = np.minimum(1.0, np.arctan2(perp, ahead) / turn)
     return side / np.maximum(perp, 1e-12)[:, None] * size[:, None]
+
+
+#: The proxy rule's look-ahead ℓ the path guide flies with, a (docs/method.md §6's default).
+GUIDE_LOOKAHEAD = 12.0
+#: The path guide's Dijkstra stops this many times the task's straight-line length (plus
+#: 10 a) from the goal: a detour round a few cells is far shorter.
+GUIDE_SEARCH = 2.5
+
+
+class PathGuide:
+    """The global layer's guide for the robots of one training vessel, one path per robot.
+
+    Parameters
+    ----------
+    world : World
+        The training world with its cells (rebuild the guide when they are placed afresh).
+    lookahead : float
+        ℓ of the proxies, a.
+    """
+
+    def __init__(self, world, lookahead: float = GUIDE_LOOKAHEAD):
+        self.world = world
+        self.lookahead = float(lookahead)
+        self.planner = GlobalPlanner.build(world, 1.0)
+        self.proxies: dict[int, ProxyWaypoints] = {}
+
+    def start(self, slot: int, start: np.ndarray, goal: np.ndarray) -> bool:
+        """Plan robot ``slot``'s path from ``start`` to ``goal`` (a); False (and no guide for
+        it) where the lattice has no path, e.g. a goal sealed off by cells."""
+        self.proxies.pop(slot, None)
+        try:
+            target = self.planner.snap(goal, "target")
+            limit = GUIDE_SEARCH * float(np.linalg.norm(np.subtract(goal, start))) + 10.0
+            path = self.planner.guide_path(start, target, limit=limit)
+        except PlanningError:
+            return False
+        self.proxies[slot] = ProxyWaypoints(path, self.lookahead, clear=self.world.feasible)
+        return True
+
+    def directions(self, slots: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """Where robots ``slots`` (each with a path) want to fly, world frame, (n, 3): toward
+        their proxy target from ``positions`` (n, 3), a."""
+        return np.stack([self.proxies[int(s)].update(r) - r for s, r in zip(slots, positions)])

@@ -21,7 +21,8 @@ from planner.train.agent import Agent
 from planner.train.config import TrainConfig, curriculum_distance
 from planner.train.observe import Observer
 from planner.train.rollout import Rollout, TrainingWorld, train_robot
-from planner.train.tasks import ANCHOR_SPACING, occluded_world, sample_occluded, sample_tasks
+from planner.train.tasks import (ANCHOR_SPACING, occluded_world, sample_blocked,
+                                 sample_occluded, sample_tasks)
 
 LOG_COLUMNS = [
     "updates", "episodes", "env_steps", "wall_seconds", "curriculum_distance", "success_rate",
@@ -54,7 +55,8 @@ def evaluate(agent: Agent, worlds: Sequence[TrainingWorld], cfg: TrainConfig, re
     agent : Agent
     worlds : sequence of TrainingWorld
         Each gets ``per_world`` tasks exactly ``distance`` (a) long, drawn with a fixed seed
-        (an occluded world: ``per_world`` occluded tasks of its own distribution).
+        (an occluded world: ``per_world`` occluded tasks of its own distribution; a blocked
+        vessel: tasks whose straight line a cell or the wall blocks).
     cfg : TrainConfig
         ``max_steps``, ``success_radius`` (a), and the frame and sensor rule.
     reach : float
@@ -81,7 +83,8 @@ def evaluate(agent: Agent, worlds: Sequence[TrainingWorld], cfg: TrainConfig, re
             sensor = Sensor(world, cfg.network.sensor_width, cfg.sensor_pixel,
                             rule=cfg.sensor_rule)
         else:
-            start, heading, goal = sample_tasks(w.world, per_world, distance, distance, rng)
+            sample = sample_blocked if w.blocked else sample_tasks
+            start, heading, goal = sample(w.world, per_world, distance, distance, rng)
         state = RobotState.create(start, heading)
         done = np.zeros(per_world, dtype=bool)
         e1 = None

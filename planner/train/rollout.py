@@ -5,8 +5,8 @@ running its own episode:
 
 1. every robot observes (sensor image, goal input) and acts: ``a = clip(μ(s) + η_OU, -1, 1)``
    (with probability ``random_action_prob`` a uniformly random action instead); a robot of an
-   ``occluded`` world whose episode the guide flies (``guide_prob``) takes the guide's turn
-   plus the same noise instead of μ(s) (:mod:`planner.train.guide`);
+   ``occluded`` or ``blocked:`` world whose episode a guide flies (``guide_prob``) takes the
+   guide's turn plus the same noise instead of μ(s) (:mod:`planner.train.guide`);
 2. the simulator advances all robots one control step (Eq. 1, noise on);
 3. a robot within ``success_radius`` of its goal, or out of steps, ends its episode: the
    episode goes to the replay memory whole, and the robot gets a new task whose start–goal
@@ -28,11 +28,11 @@ from planner.geometry.world import World
 from planner.sim.dynamics import RobotState, Simulator
 from planner.sim.sensor import Sensor
 from planner.train.config import TrainConfig, curriculum_distance
-from planner.train.guide import detour_directions, turn_actions
+from planner.train.guide import PathGuide, detour_directions, turn_actions
 from planner.train.observe import Observer
 from planner.train.replay import HindsightReplay
 from planner.train.tasks import (ANCHOR_SPACING, OrnsteinUhlenbeck, occluded_world,
-                                 sample_occluded, sample_tasks)
+                                 sample_blocked, sample_occluded, sample_tasks)
 
 #: The robot the policy is trained for (docs/method.md §1 defaults): v* = 100 a/τ,
 #: w*_max = 100 rad/τ.
@@ -43,6 +43,9 @@ RESEED_STRIDE = 7919
 
 #: Finished episodes remembered for the success rate and mean episode length.
 RECENT_EPISODES = 400
+
+#: Prefix of an environment whose tasks hide the goal behind the vessel's cells.
+BLOCKED_PREFIX = "blocked:"
 
 
 def train_robot(cfg: TrainConfig) -> RobotSpec:
@@ -70,6 +73,10 @@ class TrainingWorld:
     """An ``occluded`` world: free space, one listed cell per robot hiding its goal."""
     cells: list | None = None
     """The occluded world's cells (CellSpec), one per slot, in slot order."""
+    blocked: bool = False
+    """A ``blocked:`` vessel: every task's straight line crosses a cell or the wall."""
+    guide: PathGuide | None = None
+    """A blocked vessel's path guide (when episodes are guided), planned on its cells."""
 
     def anchors(self, slots: np.ndarray) -> np.ndarray:
         """Where the robots ``slots`` of an occluded world start, shape (n, 3), a."""
@@ -91,6 +98,8 @@ class TrainingWorld:
         rbc = RbcSpec(self.rbc.volume_fraction, self.rbc.scale,
                       self.rbc.seed + RESEED_STRIDE * generation)
         self.world, self.sim, self.sensor = make_world(self.vessel, rbc, cfg)
+        if self.guide is not None:
+            self.guide = PathGuide(self.world)
 
 
 def make_world(vessel: VesselSpec, rbc: RbcSpec, cfg: TrainConfig
@@ -112,16 +121,19 @@ def build_worlds(cfg: TrainConfig) -> list[TrainingWorld]:
             worlds.append(TrainingWorld(name, vessel, RbcSpec(), world, sim, sensor, slots,
                                         occluded=True, cells=[None] * len(slots)))
             continue
+        blocked = name.startswith(BLOCKED_PREFIX)
         if name == "free":
             vessel, rbc = VesselSpec("free"), RbcSpec()
         else:
-            path = Path(name)
+            path = Path(name.removeprefix(BLOCKED_PREFIX))
             if not path.exists():  # relative to the checkout, whatever the working folder
-                path = Path(__file__).resolve().parents[2] / name
+                path = Path(__file__).resolve().parents[2] / path
             scene = load_scene(path)
             vessel, rbc = scene.vessel, scene.rbc
         world, sim, sensor = make_world(vessel, rbc, cfg)
-        worlds.append(TrainingWorld(name, vessel, rbc, world, sim, sensor, slots))
+        guide = PathGuide(world) if blocked and cfg.guide_prob else None
+        worlds.append(TrainingWorld(name, vessel, rbc, world, sim, sensor, slots,
+                                    blocked=blocked, guide=guide))
     return worlds
 
 
@@ -202,16 +214,21 @@ class Rollout:
             w.place_occluders(slots, cells, cfg)
         else:
             distance = curriculum_distance(cfg, self.episodes)
-            start, heading, goal = sample_tasks(
-                w.world, len(slots), distance, cfg.min_distance, self.task_rng
-            )
+            sample = sample_blocked if w.blocked else sample_tasks
+            start, heading, goal = sample(w.world, len(slots), distance, cfg.min_distance,
+                                          self.task_rng)
         self.state.positions[slots] = start
         self.state.orientations[slots] = heading
         self.goals[slots] = goal
         self.steps[slots] = 0
         self.guided[slots] = False
-        if w.occluded and cfg.guide_prob:  # drawn only when asked: old runs stay bit for bit
+        # Drawn only when asked, so that runs without a guide stay bit for bit as they were.
+        if (w.occluded or w.blocked) and cfg.guide_prob:
             self.guided[slots] = self.noise_rng.random(len(slots)) < cfg.guide_prob
+            if w.guide is not None:  # a task the lattice cannot plan is flown by the actor
+                for m, i in enumerate(slots):
+                    if self.guided[i]:
+                        self.guided[i] = w.guide.start(int(i), start[m], goal[m])
         self.ou.reset(slots)
         obs = self.observer
         e1, e2 = obs.frames(start, heading, goal, None)
@@ -249,10 +266,13 @@ class Rollout:
                 s = w.slots[self.guided[w.slots]]
                 if not len(s):
                     continue
-                cells = [w.cells[i] for i in np.searchsorted(w.slots, s)]
-                toward = detour_directions(pos0[s], self.goals[s],
-                                           np.array([c.center for c in cells]),
-                                           np.array([c.scale for c in cells]))
+                if w.guide is not None:
+                    toward = w.guide.directions(s, pos0[s])
+                else:
+                    cells = [w.cells[i] for i in np.searchsorted(w.slots, s)]
+                    toward = detour_directions(pos0[s], self.goals[s],
+                                               np.array([c.center for c in cells]),
+                                               np.array([c.scale for c in cells]))
                 guide = turn_actions(toward, ori0[s], e10[s], e20[s], self.turn)
                 action[s] = np.clip(guide + noise[s], -1, 1)
         demo = self.guided.copy()

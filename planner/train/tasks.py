@@ -49,6 +49,53 @@ def sample_tasks(
     return starts, random_unit_vectors(rng, n), goals
 
 
+#: Spacing of the points at which a start–goal segment is tested for a blocked view, a.
+SEGMENT_STEP = 0.5
+
+
+def segment_blocked(world: World, starts: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """Whether the straight segment from each start to its goal leaves the feasible set
+    (a cell or the wall in the way), tested every :data:`SEGMENT_STEP` a; shape (n,) bool."""
+    starts = np.asarray(starts, dtype=np.float64).reshape(-1, 3)
+    goals = np.asarray(goals, dtype=np.float64).reshape(-1, 3)
+    if not len(starts):
+        return np.zeros(0, dtype=bool)
+    length = np.linalg.norm(goals - starts, axis=1)
+    k = max(2, int(np.ceil(length.max() / SEGMENT_STEP)) + 1)
+    # The same points along a segment whatever else is in the batch: every SEGMENT_STEP, then
+    # the goal (repeated to fill the row).
+    along = np.minimum(SEGMENT_STEP * np.arange(k)[None, :], length[:, None])
+    t = (along / np.maximum(length, 1e-12)[:, None])[:, :, None]
+    points = starts[:, None, :] + t * (goals - starts)[:, None, :]
+    return ~world.feasible(points.reshape(-1, 3)).reshape(len(starts), k).all(axis=1)
+
+
+def sample_blocked(
+    world: World, n: int, max_distance: float, min_distance: float, rng: np.random.Generator,
+    tries: int = 50,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Tasks as :func:`sample_tasks` whose straight start–goal segment is blocked by the cells
+    or the wall, so the goal is out of sight as a global layer that plans on the vessel alone
+    would hand it over. Where ``tries`` batches find none for some robots, they keep a task
+    in plain sight (a world without cells has none blocked).
+
+    Returns
+    -------
+    starts, headings, goals : ndarray, shape (n, 3)
+    """
+    starts, headings, goals = sample_tasks(world, n, max_distance, min_distance, rng)
+    todo = np.nonzero(~segment_blocked(world, starts, goals))[0]
+    for _ in range(tries):
+        if not len(todo):
+            break
+        # Short tasks are seldom blocked: draw several candidates per robot still to serve.
+        s, h, g = sample_tasks(world, 8 * len(todo), max_distance, min_distance, rng)
+        found = np.nonzero(segment_blocked(world, s, g))[0][:len(todo)]
+        served, todo = todo[:len(found)], todo[len(found):]
+        starts[served], headings[served], goals[served] = s[found], h[found], g[found]
+    return starts, headings, goals
+
+
 class OrnsteinUhlenbeck:
     """Per-robot OU exploration noise, one step per control step:
     η ← η + α (m - η) + σ N(0, 1)."""
