@@ -74,7 +74,8 @@ class TrainingWorld:
     cells: list | None = None
     """The occluded world's cells (CellSpec), one per slot, in slot order."""
     blocked: bool = False
-    """A ``blocked:`` vessel: every task's straight line crosses a cell or the wall."""
+    """A ``blocked:`` vessel: its tasks' straight lines cross a cell or the wall
+    (:func:`~planner.train.tasks.sample_blocked`)."""
     guide: PathGuide | None = None
     """A blocked vessel's path guide (when episodes are guided), planned on its cells."""
 
