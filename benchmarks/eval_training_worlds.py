@@ -20,6 +20,13 @@ from planner.train.logbook import evaluate
 from planner.train.rollout import build_worlds
 
 
+def _label(name: str) -> str:
+    """A world's short name: ``train-r12-f10``, ``blocked train-r12-f10``, ``occluded``."""
+    blocked = name.startswith("blocked:")
+    short = name.removeprefix("blocked:").split("/")[-1].removesuffix(".yaml")
+    return f"blocked {short}" if blocked else short
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("policies", nargs="+", help="policy files, or 'init' for the untrained actor")
@@ -38,7 +45,7 @@ def main() -> None:
             if w.name in scores:  # identical occluded worlds: their tasks are the same
                 continue
             scores[w.name] = evaluate(agent, [w], cfg, reach, per_world=args.tasks)
-        print(path, " | ".join(f"{name.split('/')[-1].removesuffix('.yaml')}: "
+        print(path, " | ".join(f"{_label(name)}: "
                                f"{r['success']:.2f} / {r['turn_per_step']:.2f} rad"
                                for name, r in scores.items()))
 

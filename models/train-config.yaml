@@ -5,7 +5,8 @@
 # correction acting only while a voxel ahead is occupied (an empty view flies the base alone,
 # i.e. greedy). Every occluded episode is flown by a guide that knows the cell
 # (planner/train/guide.py), stored as demonstrations. docs/method.md §5. Any other TrainConfig
-# field keeps its default.
+# field keeps its default. The shipped file is this run's snapshot with the gate then set to
+# `clear` (scripts/set_residual_gate.py; models/MODEL_CARD.md).
 frame: goal-aligned
 sensor_rule: feasible
 action: residual
