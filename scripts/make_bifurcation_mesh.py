@@ -16,7 +16,8 @@ first, then the −x branch, then the +x branch (each by height), so the capped 
 that order: start and target default to the trunk's end and the −x branch's.
 
 The output is deterministic for a given manifold3d (the file records the geometry; the
-script only has to be run again to change it).
+script only has to be run again to change it); the bundled file is manifold3d 3.x's, which
+pyproject.toml pins (4.0 tessellates differently).
 """
 
 from __future__ import annotations
@@ -45,18 +46,25 @@ def branch_ends() -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+def _segments(manifold_cls) -> dict:
+    """The keyword that sets the segments round a circle: manifold3d 4 calls it ``quality``
+    (an int or a CircularQuality), 3.x ``circular_segments``."""
+    doc = manifold_cls.cylinder.__doc__ or ""
+    return {"quality" if "quality" in doc else "circular_segments": SEGMENTS}
+
+
 def lumen():
     """The closed union as (vertices (V, 3) float64, faces (F, 3) int64)."""
     from manifold3d import Manifold
 
-    trunk = Manifold.cylinder(TRUNK_LENGTH, TRUNK_RADIUS, circular_segments=SEGMENTS)
-    bulb = Manifold.sphere(BULB_RADIUS, circular_segments=SEGMENTS).translate(
-        (0.0, 0.0, TRUNK_LENGTH))
+    segments = _segments(Manifold)
+    trunk = Manifold.cylinder(TRUNK_LENGTH, TRUNK_RADIUS, **segments)
+    bulb = Manifold.sphere(BULB_RADIUS, **segments).translate((0.0, 0.0, TRUNK_LENGTH))
     solid = trunk + bulb
     for end, axis in branch_ends():
         length = float(np.linalg.norm(end - np.array([0.0, 0.0, TRUNK_LENGTH])))
         tilt = math.degrees(math.atan2(axis[0], axis[2]))  # about +y: +z turns toward +x
-        branch = (Manifold.cylinder(length, BRANCH_RADIUS, circular_segments=SEGMENTS)
+        branch = (Manifold.cylinder(length, BRANCH_RADIUS, **segments)
                   .rotate((0.0, tilt, 0.0)).translate((0.0, 0.0, TRUNK_LENGTH)))
         solid = solid + branch
     mesh = solid.to_mesh()
