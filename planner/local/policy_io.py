@@ -14,8 +14,8 @@ plus free-form training facts. Since the goal-aligned frame (docs/method.md §1,
 step at |w| = 1 for the training robot); a file without them is the first kind: the authors'
 frame, the ``cells`` rule, a plain actor. A residual actor over another base or with a gate
 (:mod:`planner.local.residual`) also has ``residual_base`` (``greedy`` | ``potential``),
-``residual_gate`` (``always`` | ``ahead`` | ``clear``), ``potential_k_rep`` (a) and ``potential_range``
-(a); absent, they are ``greedy``, ``always`` and the tuned gains.
+``residual_gate`` (``always`` | ``ahead`` | ``clear``), ``potential_k_rep`` (a) and
+``potential_range`` (a); absent, they are ``greedy``, ``always`` and the tuned gains.
 """
 
 from __future__ import annotations
