@@ -17,13 +17,13 @@ from planner.local.policy_io import load_policy
 from planner.train.agent import Agent
 from planner.train.config import TrainConfig
 from planner.train.logbook import evaluate
-from planner.train.rollout import build_worlds
+from planner.train.rollout import BLOCKED_PREFIX, build_worlds
 
 
 def _label(name: str) -> str:
     """A world's short name: ``train-r12-f10``, ``blocked train-r12-f10``, ``occluded``."""
-    blocked = name.startswith("blocked:")
-    short = name.removeprefix("blocked:").split("/")[-1].removesuffix(".yaml")
+    blocked = name.startswith(BLOCKED_PREFIX)
+    short = name.removeprefix(BLOCKED_PREFIX).split("/")[-1].removesuffix(".yaml")
     return f"blocked {short}" if blocked else short
 
 

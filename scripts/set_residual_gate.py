@@ -18,7 +18,7 @@ from safetensors.torch import save_file
 
 from planner.errors import MicrobotError
 from planner.local.policy_io import load_policy
-from planner.local.residual import RESIDUAL_GATES
+from planner.local.residual import RESIDUAL_GATES, ResidualActor
 
 
 def main() -> int:
@@ -28,7 +28,7 @@ def main() -> int:
     ap.add_argument("gate", choices=RESIDUAL_GATES)
     args = ap.parse_args()
     try:
-        if load_policy(args.source).actor.__class__.__name__ != "ResidualActor":
+        if not isinstance(load_policy(args.source).actor, ResidualActor):
             raise MicrobotError(f"{args.source}: not a residual policy (it has no gate)")
         with safe_open(args.source, "pt") as f:
             meta = dict(f.metadata())

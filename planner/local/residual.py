@@ -111,9 +111,11 @@ class ResidualActor(Actor):
             self.register_buffer("ahead", torch.tensor(ahead_mask(width, pixel),
                                                        dtype=torch.float32), persistent=False)
         if gate == "clear":
-            self.register_buffer("offsets", torch.tensor(
-                voxel_offsets(width, pixel).reshape(-1, 3), dtype=torch.float32),
-                persistent=False)
+            offsets = torch.tensor(voxel_offsets(width, pixel).reshape(-1, 3),
+                                   dtype=torch.float32)
+            self.register_buffer("offsets", offsets, persistent=False)
+            self.register_buffer("offsets_norm2", (offsets ** 2).sum(dim=1, keepdim=True),
+                                 persistent=False)
             self.reach = 0.5 * width * self.pixel
             self.corridor = corridor_radius(self.pixel)
         if zero_init:
@@ -142,7 +144,7 @@ class ResidualActor(Actor):
         # The goal input is the frame offset clipped to the reach and divided by it.
         length = torch.linalg.vector_norm(g, dim=1, keepdim=True)
         along = self.offsets @ (g / torch.clamp(length, min=1e-12)).T      # (W³, B)
-        across2 = (self.offsets ** 2).sum(dim=1, keepdim=True) - along ** 2
+        across2 = self.offsets_norm2 - along ** 2
         way = ((along >= 0) & (along <= (length * self.reach).T)
                & (across2 <= self.corridor ** 2)).T                       # (B, W³)
         return (occupied & way).any(dim=1, keepdim=True).to(g.dtype)
