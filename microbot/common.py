@@ -70,6 +70,19 @@ REPLAN_EVERY_OPTION = typer.Option(None, "--replan-every", help="Also re-plan fr
                                    "strays). Default: 10 when the cells move (rbc.motion) and "
                                    "--global-map is cells, so the path goes round the cells "
                                    "where they are now; 0 otherwise.")
+LOCAL_DETOUR_OPTION = typer.Option(None, "--local-detour", help="Override the local "
+                                   "controller's detour: sensor (where the sensor image shows "
+                                   "the straight way to the proxy blocked, fly toward a seen "
+                                   "point on the shortest way round through its free voxels; "
+                                   "docs/method.md §4) or none. Default: the policy file's "
+                                   "(the shipped one: sensor); none for greedy and potential.")
+
+
+def check_local_detour(local_detour: Optional[str]) -> None:
+    from planner.local.policy_io import LOCAL_DETOURS
+
+    if local_detour is not None and local_detour not in LOCAL_DETOURS:
+        fail(f"--local-detour: expected {' or '.join(LOCAL_DETOURS)} (got {local_detour!r})")
 
 
 def check_executor(backend: Optional[str], workers: Optional[int],

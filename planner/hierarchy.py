@@ -89,6 +89,10 @@ class LoopConfig:
     full_replan_every: int = 10
     """Among moving cells: a full search every this many re-plans (the windowed ones between
     use its distance field beyond the window)."""
+    local_detour: Optional[str] = None
+    """Override the local controller's detour (``none`` | ``sensor``,
+    :mod:`planner.local.detour`); None, the default: the controller's own (the policy file's,
+    ``none`` for greedy and potential)."""
 
     def replan_period(self, moving: bool) -> int:
         """Control steps between periodic re-plans (0: none)."""
@@ -257,7 +261,7 @@ class Flight:
         cells = moving_cells_for(scene, world, seed)
         self.moving = cells is not None
         self.sim = Simulator(world, scene.robot, scene.flow, cells=cells)
-        self.ctrl = make_controller(controller, self.sim, policy)
+        self.ctrl = make_controller(controller, self.sim, policy, self.loop.local_detour)
         self.rng = np.random.default_rng(seed)
         self.state = RobotState.create(np.asarray(start, dtype=float).reshape(3)[None],
                                        random_unit_vectors(self.rng, 1))

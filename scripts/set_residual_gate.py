@@ -1,11 +1,11 @@
-"""Copy a residual policy file with another residual gate (the weights and every other field
-unchanged), then load the copy to check it.
+"""Copy a residual policy file with another residual gate and, optionally, another local
+detour (the weights and every other field unchanged), then load the copy to check it.
 
 The shipped policy is run C's snapshot, trained under the ``ahead`` gate and shipped with the
-``clear`` one (models/MODEL_CARD.md)::
+``clear`` one and the sensor's local detour (models/MODEL_CARD.md)::
 
     .venv/bin/python scripts/set_residual_gate.py runs/mine/policy.safetensors \\
-        my-policy.safetensors clear
+        my-policy.safetensors clear --detour sensor
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from safetensors import safe_open
 from safetensors.torch import save_file
 
 from planner.errors import MicrobotError
-from planner.local.policy_io import load_policy
+from planner.local.policy_io import LOCAL_DETOURS, load_policy
 from planner.local.residual import RESIDUAL_GATES, ResidualActor
 
 
@@ -26,6 +26,8 @@ def main() -> int:
     ap.add_argument("source", help="a residual policy file (.safetensors)")
     ap.add_argument("out", help="the copy to write")
     ap.add_argument("gate", choices=RESIDUAL_GATES)
+    ap.add_argument("--detour", choices=LOCAL_DETOURS, default=None,
+                    help="the local detour (default: the source's)")
     args = ap.parse_args()
     try:
         if not isinstance(load_policy(args.source).actor, ResidualActor):
@@ -34,6 +36,10 @@ def main() -> int:
             meta = dict(f.metadata())
             tensors = {k: f.get_tensor(k) for k in f.keys()}
         meta["residual_gate"] = args.gate
+        if args.detour == "none":
+            meta.pop("local_detour", None)
+        elif args.detour is not None:
+            meta["local_detour"] = args.detour
         save_file(tensors, args.out, metadata=meta)
         load_policy(args.out)
     except MicrobotError as exc:

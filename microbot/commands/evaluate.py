@@ -7,10 +7,11 @@ from typing import List, Optional
 
 import typer
 
-from microbot.common import (EXECUTOR_HELP, GLOBAL_MAP_OPTION, JSON_HELP, MODEL_OPTION, PROXY_OPTION,
-                        RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION, WORKERS_OPTION,
-                        check_executor, check_global_map, check_proxy, check_writable_dir,
-                        command, emit, fail, out, progress, replan_steps)
+from microbot.common import (EXECUTOR_HELP, GLOBAL_MAP_OPTION, JSON_HELP, LOCAL_DETOUR_OPTION,
+                             MODEL_OPTION, PROXY_OPTION, RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION,
+                             WORKERS_OPTION, check_executor, check_global_map, check_local_detour,
+                             check_proxy, check_writable_dir, command, emit, fail, out, progress,
+                             replan_steps)
 
 #: ``--controller`` choices and the controllers each one flies.
 CONTROLLER_SETS = {
@@ -55,6 +56,7 @@ def evaluate(
     global_map: str = typer.Option("cells", "--global-map", help=GLOBAL_MAP_OPTION.help +
                                    " The suites occluded and blind always plan on the vessel."),
     replan_every: Optional[int] = REPLAN_EVERY_OPTION,
+    local_detour: Optional[str] = LOCAL_DETOUR_OPTION,
     backend: str = typer.Option("serial", "--backend", help=EXECUTOR_HELP),
     workers: Optional[int] = WORKERS_OPTION,
     ray_address: Optional[str] = RAY_ADDRESS_OPTION,
@@ -82,6 +84,8 @@ def evaluate(
         if replan_every is not None:
             fail("--replan-every: the studies re-plan only when the robot stalls or strays; "
                  "drop --replan-every")
+        if local_detour is not None:
+            fail("--local-detour: the studies fly each controller as it is; drop --local-detour")
         if backend != "serial" or workers is not None or ray_address is not None:
             fail("--backend/--workers/--ray-address: the studies run serially; drop them")
         return _study(study, suite, seeds, controller, model, spacing, out_dir, pairs, vessel,
@@ -100,6 +104,7 @@ def evaluate(
     check_proxy(proxy)
     check_global_map(global_map)
     replans = replan_steps(replan_every)
+    check_local_detour(local_detour)
     check_writable_dir(out_dir)
     controllers = CONTROLLER_SETS[controller]
     if "policy" in controllers:
@@ -112,7 +117,8 @@ def evaluate(
         rows = evaluate_cases(cases, controllers, str(model) if model else None, spacing,
                               on_result=lambda _: bar.advance(task), backend=backend,
                               workers=workers, ray_address=ray_address, proxy=proxy,
-                              global_map=global_map, replan_every=replans)
+                              global_map=global_map, replan_every=replans,
+                              local_detour=local_detour)
     result = {"suites": summarise(rows)}
     if out_dir is not None:
         import json

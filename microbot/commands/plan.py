@@ -7,11 +7,12 @@ from typing import Optional
 
 import typer
 
-from microbot.common import (CONTROLLER_OPTION, GLOBAL_MAP_OPTION, JSON_HELP, LOOKAHEAD_OPTION,
-                        MODEL_OPTION, MOVIE_OPTION, PROXY_OPTION, REPLAN_EVERY_OPTION,
-                        SEED_OPTION, SPACING_OPTION, VESSEL_HELP, check_flight,
-                        check_global_map, check_positive, check_proxy, check_writable_dir,
-                        command, emit, fail, out, parse_vector, progress, replan_steps)
+from microbot.common import (CONTROLLER_OPTION, GLOBAL_MAP_OPTION, JSON_HELP, LOCAL_DETOUR_OPTION,
+                        LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION, PROXY_OPTION,
+                        REPLAN_EVERY_OPTION, SEED_OPTION, SPACING_OPTION, VESSEL_HELP,
+                        check_flight, check_global_map, check_local_detour, check_positive,
+                        check_proxy, check_writable_dir, command, emit, fail, out, parse_vector,
+                        progress, replan_steps)
 from microbot.scenes import build_world, scene_with_overrides
 
 
@@ -36,6 +37,7 @@ def plan(
     proxy: str = PROXY_OPTION,
     global_map: str = GLOBAL_MAP_OPTION,
     replan_every: Optional[int] = REPLAN_EVERY_OPTION,
+    local_detour: Optional[str] = LOCAL_DETOUR_OPTION,
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Plan a route with the global lattice, then fly it with the local controller.
@@ -56,6 +58,7 @@ def plan(
     check_proxy(proxy)
     check_global_map(global_map)
     replans = replan_steps(replan_every)
+    check_local_detour(local_detour)
     check_writable_dir(out_dir)
     spec = scene_with_overrides(vessel, parse_vector(start, "--start"),
                                 parse_vector(target, "--target"))
@@ -69,7 +72,7 @@ def plan(
     if reason:
         fail(f"target {tuple(spec.target)} is {reason}")
     loop = LoopConfig(max_steps=max_steps, lookahead=lookahead, spacing=spacing, proxy=proxy,
-                      global_map=global_map, replan_every=replans)
+                      global_map=global_map, replan_every=replans, local_detour=local_detour)
     with progress(as_json) as bar:
         # The lattice and Dijkstra come first (seconds on big vessels), then the flight.
         task = bar.add_task("planning the global path", total=max_steps)

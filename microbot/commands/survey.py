@@ -8,12 +8,12 @@ from typing import Optional
 import typer
 
 from microbot.common import (CONTROLLER_OPTION, EXECUTOR_HELP, GLOBAL_MAP_OPTION, JSON_HELP,
-                             LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION, PROXY_OPTION,
-                             RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION, SEED_OPTION,
+                             LOCAL_DETOUR_OPTION, LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION,
+                             PROXY_OPTION, RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION, SEED_OPTION,
                              SPACING_OPTION, VESSEL_HELP, WORKERS_OPTION, check_executor,
-                             check_flight, check_global_map, check_positive, check_proxy,
-                             check_writable_dir, command, emit, fail, out, parse_vector,
-                             progress, replan_steps)
+                             check_flight, check_global_map, check_local_detour, check_positive,
+                             check_proxy, check_writable_dir, command, emit, fail, out,
+                             parse_vector, progress, replan_steps)
 from microbot.scenes import build_world, refuse_moving_cells, scene_with_overrides
 
 
@@ -40,6 +40,7 @@ def survey(
     proxy: str = PROXY_OPTION,
     global_map: str = GLOBAL_MAP_OPTION,
     replan_every: Optional[int] = REPLAN_EVERY_OPTION,
+    local_detour: Optional[str] = LOCAL_DETOUR_OPTION,
     out_dir: Optional[Path] = typer.Option(None, "--out", help="Folder for trajectory.csv, "
                                            "waypoints.csv, tour.csv, summary.json, survey.png, "
                                            "scene.glb and view.html (interactive 3D)."),
@@ -71,6 +72,7 @@ def survey(
     check_proxy(proxy)
     check_global_map(global_map)
     replans = replan_steps(replan_every)
+    check_local_detour(local_detour)
     for value, name in ((waypoint_spacing, "--waypoint-spacing"),
                         (visit_radius, "--visit-radius"), (spacing, "--spacing"),
                         (lookahead, "--lookahead")):
@@ -86,7 +88,8 @@ def survey(
     config = SurveyConfig(pattern=pattern, max_steps=max_steps,
                           waypoint_spacing=waypoint_spacing, visit_radius=visit_radius,
                           loop=LoopConfig(lookahead=lookahead, spacing=spacing, proxy=proxy,
-                                          global_map=global_map, replan_every=replans))
+                                          global_map=global_map, replan_every=replans,
+                                          local_detour=local_detour))
     try:
         config.validate()
     except SurveyError as exc:  # name the option as the user typed it

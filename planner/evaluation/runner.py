@@ -29,10 +29,11 @@ def cached_policy(path: Optional[str]):
 
 def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = None,
              spacing: float = 1.0, proxy: str = "sight", global_map: str = "cells",
-             replan_every: Optional[int] = None) -> list[dict]:
+             replan_every: Optional[int] = None,
+             local_detour: Optional[str] = None) -> list[dict]:
     """Rows (one per controller) of one case. A pure function of its arguments.
 
-    ``proxy``, ``global_map`` and ``replan_every`` are those of
+    ``proxy``, ``global_map``, ``replan_every`` and ``local_detour`` are those of
     :class:`planner.hierarchy.LoopConfig`; a case's own proxy rule or global map (the sensing
     suites') wins over ``proxy`` and ``global_map``.
     """
@@ -40,7 +41,8 @@ def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = No
 
     torch.set_num_threads(1)
     loop = LoopConfig(max_steps=case.max_steps, proxy=case.proxy or proxy,
-                      global_map=case.global_map or global_map, replan_every=replan_every)
+                      global_map=case.global_map or global_map, replan_every=replan_every,
+                      local_detour=local_detour)
     world = World.from_scene(case.scene, keep_clear=keep_clear(case))
     planner = GlobalPlanner.build(loop.known_world(world), spacing,
                                   endpoints=(case.scene.start, case.scene.target))
@@ -66,13 +68,15 @@ def evaluate_cases(cases: Iterable[Case], controllers: tuple[str, ...],
                    on_result: Optional[Callable[[list[dict]], None]] = None,
                    backend: str = "serial", workers: Optional[int] = None,
                    ray_address: Optional[str] = None, proxy: str = "sight",
-                   global_map: str = "cells", replan_every: Optional[int] = None) -> list[dict]:
+                   global_map: str = "cells", replan_every: Optional[int] = None,
+                   local_detour: Optional[str] = None) -> list[dict]:
     """All rows of all cases, in case order, whichever backend runs them (arguments as
     :func:`run_case`)."""
     from planner.evaluation.executors import run_jobs
 
     job = functools.partial(run_case, controllers=controllers, model=model, spacing=spacing,
-                            proxy=proxy, global_map=global_map, replan_every=replan_every)
+                            proxy=proxy, global_map=global_map, replan_every=replan_every,
+                            local_detour=local_detour)
     results = run_jobs(job, list(cases), backend, workers, ray_address,
                        name=lambda c: f"{c.name} seed {c.seed}", on_result=on_result)
     return [row for case_rows in results for row in case_rows]

@@ -2,7 +2,8 @@
 potential-field baseline (:mod:`planner.local.potential`).
 
 A controller maps the robots' state and their (proxy) targets to actions ``(w1, w2)``; the
-hierarchical loop asks it once per control step.
+hierarchical loop asks it once per control step. :func:`make_controller` wraps it in the
+local detour (:mod:`planner.local.detour`) where the policy file or ``local_detour`` asks.
 
 **Policy mapping** (SI 3.5, docs/method.md §7). A policy trained for a robot with speed ``v*``
 and turn rate ``w*_max`` drives another robot ``(v_sp, w_max)`` in a flow ``u`` as follows:
@@ -22,7 +23,8 @@ import numpy as np
 import torch
 
 from planner.config import RobotSpec
-from planner.local.policy_io import Policy
+from planner.local.detour import DetouredController
+from planner.local.policy_io import LOCAL_DETOURS, Policy
 from planner.local.potential import PotentialController
 from planner.sim.dynamics import Simulator
 from planner.sim.frame import to_local
@@ -50,7 +52,9 @@ class GreedyController:
         self.robot: RobotSpec = sim.robot
 
     def act(self, positions: np.ndarray, orientations: np.ndarray,
-            targets: np.ndarray) -> np.ndarray:
+            targets: np.ndarray, plain: np.ndarray | None = None) -> np.ndarray:
+        """Actions (N, 2); ``plain`` (the local detour's mask) changes nothing: greedy is
+        its own plain turn."""
         turn = self.robot.w_max * self.robot.control_dt  # rad per step at |w| = 1
         if turn <= 0:
             return np.zeros((len(positions), 2))
@@ -92,7 +96,9 @@ class PolicyController:
 
     @torch.inference_mode()
     def act(self, positions: np.ndarray, orientations: np.ndarray,
-            targets: np.ndarray) -> np.ndarray:
+            targets: np.ndarray, plain: np.ndarray | None = None) -> np.ndarray:
+        """Actions (N, 2). ``plain`` (the local detour's mask) is ignored: a plain SI actor
+        has no greedy turn of its own, so it flies the proxies as they come."""
         if self.robot.w_max <= 0:  # a passive particle cannot steer
             return np.zeros((len(positions), 2))
         images, goals, v_f = self.observe(positions, orientations, targets)
@@ -105,16 +111,23 @@ class PolicyController:
 CONTROLLERS = ("policy", "greedy", "potential")
 
 
-def make_controller(kind: str, sim: Simulator, policy: Policy | None = None):
+def make_controller(kind: str, sim: Simulator, policy: Policy | None = None,
+                    local_detour: str | None = None):
     """The local controller ``kind`` (one of :data:`CONTROLLERS`) driving ``sim``'s robot.
 
-    ``policy`` is used by ``policy`` only (default: the shipped one).
+    ``policy`` is used by ``policy`` only (default: the shipped one). ``local_detour``
+    (``none`` | ``sensor``, :mod:`planner.local.detour`) overrides the controller's own: the
+    policy file's ``local_detour``, ``none`` for ``greedy`` and ``potential``.
     """
+    if local_detour is not None and local_detour not in LOCAL_DETOURS:
+        raise ValueError(f"unknown local detour {local_detour!r}; expected one of "
+                         f"{', '.join(LOCAL_DETOURS)}")
+    width, pixel = 11, 2.5
     if kind == "greedy":
-        return GreedyController(sim)
-    if kind == "potential":
-        return PotentialController(sim)
-    if kind == "policy":
+        ctrl, own = GreedyController(sim), "none"
+    elif kind == "potential":
+        ctrl, own = PotentialController(sim), "none"
+    elif kind == "policy":
         if policy is None:
             from planner.local.policy_io import load_policy
 
@@ -122,7 +135,13 @@ def make_controller(kind: str, sim: Simulator, policy: Policy | None = None):
         from planner.local.policy_controller import FramedPolicyController, needs_framed_controller
 
         if needs_framed_controller(policy):  # goal-aligned frame or residual action
-            return FramedPolicyController(policy, sim)
-        return PolicyController(policy, sim)
-    raise ValueError(f"unknown controller {kind!r}; expected one of {', '.join(CONTROLLERS)}")
-
+            ctrl = FramedPolicyController(policy, sim)
+        else:
+            ctrl = PolicyController(policy, sim)
+        own = policy.local_detour
+        width, pixel = policy.network.sensor_width, float(policy.sensor_pixel)
+    else:
+        raise ValueError(f"unknown controller {kind!r}; expected one of {', '.join(CONTROLLERS)}")
+    if (local_detour or own) == "sensor":
+        return DetouredController(ctrl, sim, width, pixel)
+    return ctrl

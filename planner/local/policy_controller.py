@@ -16,6 +16,10 @@ drives every policy file whose metadata says otherwise:
 5. the world-frame turn vector ``w1 e1 + w2 e2``, projected ⊥ p and handed to the simulator
    as its components in the authors' frame of p (the frame :meth:`Simulator.step` applies):
    an exact change of basis within the plane ⊥ p, and with |w| ≤ 1 never clipped.
+
+With ``local_detour: sensor`` :func:`planner.local.controllers.make_controller` wraps it in
+:class:`planner.local.detour.DetouredController`, which hands it the sub-goals and a ``plain``
+mask: robots whose way is clear fly step 4 with greedy's turn in place of the actor's.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import numpy as np
 import torch
 
 from planner.local.policy_io import Policy
+from planner.local.residual import greedy_action
 from planner.local.steering import effective_direction
 from planner.sim.dynamics import Simulator
 from planner.sim.frame import goal_aligned_frame, local_frame
@@ -93,21 +98,33 @@ class FramedPolicyController:
         return images, goals, (e1, e2), v_f
 
     @torch.inference_mode()
-    def turns(self, positions, orientations, targets) -> np.ndarray:
-        """World-frame turn vectors (N, 3), ⊥ p_f, length ≤ 1 (1: a turn rate of w_max)."""
+    def turns(self, positions, orientations, targets,
+              plain: np.ndarray | None = None) -> np.ndarray:
+        """World-frame turn vectors (N, 3), ⊥ p_f, length ≤ 1 (1: a turn rate of w_max).
+
+        ``plain`` (N,) bool, optional: robots that fly greedy's turn read off their goal
+        input, the action a residual actor's ``clear`` gate gives where nothing is on the way
+        (the local detour's choice where the image shows the way clear).
+        """
         images, goals, (e1, e2), v_f = self.observe(positions, orientations, targets)
-        raw = self.actor(torch.from_numpy(images), torch.from_numpy(goals)).numpy()
+        goals_t = torch.from_numpy(goals)
+        raw = self.actor(torch.from_numpy(images), goals_t).numpy()
+        if plain is not None and np.any(plain):
+            turn = float(getattr(self.actor, "turn", 2.0))
+            raw[plain] = greedy_action(goals_t[torch.from_numpy(np.asarray(plain))],
+                                       turn).numpy()
         w = raw.astype(np.float64) * (self.policy.w_max * v_f / self.policy.v_sp
                                       / self.robot.w_max)[:, None]
         w /= np.maximum(1.0, np.linalg.norm(w, axis=1))[:, None]
         return w[:, :1] * e1 + w[:, 1:] * e2
 
     def act(self, positions: np.ndarray, orientations: np.ndarray,
-            targets: np.ndarray) -> np.ndarray:
-        """Actions (N, 2) in the authors' frame of p, for :meth:`Simulator.step`."""
+            targets: np.ndarray, plain: np.ndarray | None = None) -> np.ndarray:
+        """Actions (N, 2) in the authors' frame of p, for :meth:`Simulator.step`
+        (``plain``: as :meth:`turns`)."""
         if self.robot.w_max <= 0:  # a passive particle cannot steer
             return np.zeros((len(positions), 2))
-        t = self.turns(positions, orientations, targets)
+        t = self.turns(positions, orientations, targets, plain)
         p = np.asarray(orientations, dtype=np.float64).reshape(-1, 3)
         # Under flow p_f ≠ p: the part of the turn along p cannot steer p; drop it.
         t = t - (t * p).sum(axis=1, keepdims=True) * p

@@ -16,6 +16,9 @@ frame, the ``cells`` rule, a plain actor. A residual actor over another base or 
 (:mod:`planner.local.residual`) also has ``residual_base`` (``greedy`` | ``potential``),
 ``residual_gate`` (``always`` | ``ahead`` | ``clear``), ``potential_k_rep`` (a) and
 ``potential_range`` (a); absent, they are ``greedy``, ``always`` and the tuned gains.
+``local_detour`` (``none`` | ``sensor``): whether the controller flies greedy's plain turn
+where its own image shows the way to the proxy clear and a sub-goal on the way round where it
+shows it blocked (:mod:`planner.local.detour`); absent, ``none``.
 """
 
 from __future__ import annotations
@@ -52,6 +55,11 @@ class Policy:
     """The frame of its image, goal input and action: ``authors`` or ``goal-aligned``."""
     sensor_rule: str = "cells"
     """The voxel rule it was trained with: ``cells`` or ``feasible``."""
+    local_detour: str = "none"
+    """``sensor``: greedy's plain turn where the image shows the way to the proxy clear, else
+    fly toward :class:`planner.local.detour.LocalDetour`'s sub-goal
+    (:func:`planner.local.controllers.make_controller` wraps the controller); ``none``: the
+    proxies as handed on."""
 
     @property
     def network(self) -> NetworkConfig:
@@ -76,13 +84,16 @@ class Policy:
 
 FRAMES = ("authors", "goal-aligned")
 SENSOR_RULES = ("cells", "feasible")
+LOCAL_DETOURS = ("none", "sensor")
 
 
 def save_policy(path: str | Path, actor: Actor, sensor_pixel: float, v_sp: float,
                 w_max: float, success_radius: float, info: dict[str, Any] | None = None,
-                frame: str = "authors", sensor_rule: str = "cells") -> None:
+                frame: str = "authors", sensor_rule: str = "cells",
+                local_detour: str = "none") -> None:
     """Write an actor as a policy file, atomically. A first-kind policy (authors' frame,
-    ``cells`` rule, plain actor) is written with the first format's metadata only."""
+    ``cells`` rule, plain actor) is written with the first format's metadata only (and
+    ``local_detour`` when it is not ``none``)."""
     from safetensors.torch import save_file
 
     from planner.util.atomic import atomic_path
@@ -112,6 +123,8 @@ def save_policy(path: str | Path, actor: Actor, sensor_pixel: float, v_sp: float
             "potential_k_rep": repr(float(actor.gains.k_rep)),
             "potential_range": repr(float(actor.gains.range_a)),
         })
+    if local_detour != "none":
+        meta["local_detour"] = local_detour
     tensors = {k: v.detach().cpu().contiguous() for k, v in actor.state_dict().items()}
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp), metadata=meta)
@@ -174,7 +187,8 @@ def _load_safetensors(path: Path, expect: NetworkConfig | None) -> Policy:
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelError(f"{path}: policy metadata is incomplete or corrupt ({exc})") from None
     actor = _build_actor(path, cfg, tensors, expect, kind, pixel)
-    return Policy(actor, pixel, v_sp, w_max, radius, info, kind["frame"], kind["sensor_rule"])
+    return Policy(actor, pixel, v_sp, w_max, radius, info, kind["frame"], kind["sensor_rule"],
+                  kind["local_detour"])
 
 
 def _kind(meta: dict[str, Any], source: str) -> dict[str, Any]:
@@ -188,12 +202,13 @@ def _kind(meta: dict[str, Any], source: str) -> dict[str, Any]:
         "greedy_turn": float(meta.get("greedy_turn", 2.0)),
         "residual_base": str(meta.get("residual_base", "greedy")),
         "residual_gate": str(meta.get("residual_gate", "always")),
+        "local_detour": str(meta.get("local_detour", "none")),
         "gains": PotentialGains(float(meta.get("potential_k_rep", PotentialGains.k_rep)),
                                 float(meta.get("potential_range", PotentialGains.range_a))),
     }
     for key, allowed in (("frame", FRAMES), ("sensor_rule", SENSOR_RULES),
                          ("action", ACTION_KINDS), ("residual_base", RESIDUAL_BASES),
-                         ("residual_gate", RESIDUAL_GATES)):
+                         ("residual_gate", RESIDUAL_GATES), ("local_detour", LOCAL_DETOURS)):
         if kind[key] not in allowed:
             raise ModelError(f"{source}: policy {key} {kind[key]!r} is not one of "
                              f"{', '.join(allowed)}")
@@ -234,6 +249,7 @@ def _load_checkpoint(path: Path, expect: NetworkConfig | None) -> Policy:
     return Policy(
         actor, pixel, float(robot["v_sp"]), float(robot["w_max"]), radius,
         {"updates": int(ckpt.get("updates", 0))}, kind["frame"], kind["sensor_rule"],
+        kind["local_detour"],
     )
 
 

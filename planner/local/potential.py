@@ -89,13 +89,16 @@ class PotentialController:
         return g + push
 
     def act(self, positions: np.ndarray, orientations: np.ndarray,
-            targets: np.ndarray) -> np.ndarray:
+            targets: np.ndarray, plain: np.ndarray | None = None) -> np.ndarray:
         """Actions (N, 2) for robots at ``positions`` (N, 3) heading ``orientations`` (N, 3)
-        toward ``targets`` (N, 3)."""
+        toward ``targets`` (N, 3); robots in ``plain`` (N,) bool, optional (the local
+        detour's mask), get no push: greedy's turn."""
         turn = self.robot.w_max * self.robot.control_dt  # rad per step at |w| = 1
         if turn <= 0:
             return np.zeros((len(positions), 2))
         flow = self.sim.flow_velocity(positions)
         p_f, _ = effective_direction(orientations, flow, self.robot.v_sp)
         images = self.sensor.images(positions, p_f, self.sim.world)
+        if plain is not None:
+            images[np.asarray(plain, dtype=bool)] = 0
         return turn_toward(self.desired_local(images, to_local(targets - positions, p_f)), turn)
