@@ -210,7 +210,8 @@ class DetouredController:
     Parameters
     ----------
     inner : controller
-        Anything with ``act(positions, orientations, targets) -> actions (N, 2)``.
+        Anything with ``act(positions, orientations, targets, plain=None) -> actions (N, 2)``
+        (the controllers of :mod:`planner.local.controllers`).
     sim : Simulator
         Its simulator: the detour looks at ``sim.world``, the cells where they are now.
     width, pixel : int, float
