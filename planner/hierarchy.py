@@ -177,6 +177,9 @@ class RunResult:
     """Mean angle between consecutive headings p, rad (None before the first step)."""
     pushes: int = 0
     """Times a moving cell carried the robot along (0 while cells are static)."""
+    detour_steps: int = 0
+    """Control steps in which the local detour flew a sub-goal round what the sensor showed
+    on the way (0 without the detour)."""
     record: Optional[RunRecord] = field(default=None, repr=False)
 
     def summary(self) -> dict:
@@ -194,6 +197,7 @@ class RunResult:
             "controller": self.controller,
             "turn_per_step": self.turn_per_step,
             "pushes": self.pushes,
+            "detour_steps": self.detour_steps,
         }
 
 
@@ -282,6 +286,11 @@ class Flight:
     def sight(self, points: np.ndarray) -> np.ndarray:
         """Whether robot centres would be feasible among the cells where they are now."""
         return self.sim.world.feasible(points)
+
+    @property
+    def detour_steps(self) -> int:
+        """Control steps in which the local detour flew a sub-goal (0 without the detour)."""
+        return int(getattr(self.ctrl, "detour_steps", 0))
 
     @property
     def turn_per_step(self) -> Optional[float]:
@@ -478,4 +487,5 @@ def run_hierarchical(
         record=flight.record,
         turn_per_step=flight.turn_per_step,
         pushes=flight.pushes,
+        detour_steps=flight.detour_steps,
     )

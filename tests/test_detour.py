@@ -196,3 +196,29 @@ def test_plain_robots_fly_greedys_turn_whatever_their_image_shows():
     with_cell = FramedPolicyController(shipped, crowded).act(pos, heading, goal, plain=plain)
     no_cell = FramedPolicyController(shipped, empty).act(pos, heading, goal)
     np.testing.assert_allclose(with_cell[plain], no_cell[plain], atol=1e-6)
+
+
+def test_plan_reports_the_steps_the_detour_flew(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from microbot.main import app
+
+    scene = tmp_path / "one-cell.yaml"
+    scene.write_text("vessel: {kind: free}\n"
+                     "rbc: {cells: [{center: [0, 0, 12], axis: [0, 0, 1], scale: 2.0}]}\n"
+                     "start: [0, 0, 0]\ntarget: [0, 0, 24]\n")
+    runner = CliRunner()
+    steps = {}
+    for detour in ("sensor", "none"):
+        res = runner.invoke(app, ["plan", "--vessel", str(scene), "--global-map", "vessel",
+                                  "--local-detour", detour, "--json"])
+        assert res.exit_code == 0, res.output
+        out = json.loads(res.stdout)
+        assert out["reached"]
+        steps[detour] = (out["detour_steps"], out["steps"])
+    # The cell stands on the line for the first steps; without the detour nothing counts.
+    assert 0 < steps["sensor"][0] < steps["sensor"][1] and steps["none"][0] == 0
+    res = runner.invoke(app, ["plan", "--vessel", str(scene), "--local-detour", "x"])
+    assert res.exit_code == 2 and "--local-detour: expected none or sensor" in res.stderr

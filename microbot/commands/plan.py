@@ -47,8 +47,10 @@ def plan(
     toward the guide point ℓ ahead; the robot re-plans when it stalls or strays. Success is
     coming within 2 a of the target. Lengths in a, times in τ; time_ratio is
     steps × control_dt × v_sp / path_length (1 = the physical limit); turn_per_step is the
-    mean angle between consecutive headings, rad. With --global-map vessel the lattice and
-    its path ignore the cells (path_length is then the length through them).
+    mean angle between consecutive headings, rad; detour_steps counts the steps in which the
+    local detour flew a sub-goal round what the sensor showed on the way. With --global-map
+    vessel the lattice and its path ignore the cells (path_length is then the length through
+    them).
     """
     from planner.hierarchy import LoopConfig, run_hierarchical
 
@@ -104,6 +106,7 @@ def _render(r: dict) -> None:
     t.add_row("collisions / re-plans", f"{r['collisions']} / {r['replans']}")
     t.add_row("turn per step", "—" if r["turn_per_step"] is None
               else f"{r['turn_per_step']:.3f} rad")
+    t.add_row("detour steps", str(r["detour_steps"]))
     for name, path in r["outputs"].items():
         t.add_row(name, path)
     out.print(t)

@@ -216,6 +216,11 @@ class DetouredController:
         Its simulator: the detour looks at ``sim.world``, the cells where they are now.
     width, pixel : int, float
         The field of view (the policy's sensor, or the shipped 11 voxels of 2.5 a).
+
+    Attributes
+    ----------
+    detour_steps : int
+        Robot-steps so far in which a sub-goal on the way round was flown.
     """
 
     def __init__(self, inner, sim, width: int = 11, pixel: float = 2.5):
@@ -223,11 +228,13 @@ class DetouredController:
         self.sim = sim
         self.detour = LocalDetour(sim.world, width, pixel)
         self.name = inner.name
+        self.detour_steps = 0
 
     def act(self, positions: np.ndarray, orientations: np.ndarray,
             targets: np.ndarray) -> np.ndarray:
         """The inner controller's actions (N, 2) toward this step's sub-goals."""
         subgoals, blocked = self.detour.subgoals(positions, targets, self.sim.world)
+        self.detour_steps += int(np.count_nonzero(blocked))
         return self.inner.act(positions, orientations, subgoals, plain=~blocked)
 
     def __getattr__(self, name):  # reset, turns, observe … of the controller it wraps
