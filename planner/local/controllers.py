@@ -122,11 +122,12 @@ def make_controller(kind: str, sim: Simulator, policy: Policy | None = None,
     if local_detour is not None and local_detour not in LOCAL_DETOURS:
         raise ValueError(f"unknown local detour {local_detour!r}; expected one of "
                          f"{', '.join(LOCAL_DETOURS)}")
-    width, pixel = 11, 2.5
+    view = {}  # the detour's field of view: the controller's sensor (greedy: the default)
     if kind == "greedy":
         ctrl, own = GreedyController(sim), "none"
     elif kind == "potential":
         ctrl, own = PotentialController(sim), "none"
+        view = {"width": ctrl.sensor.width, "pixel": ctrl.sensor.pixel}
     elif kind == "policy":
         if policy is None:
             from planner.local.policy_io import load_policy
@@ -139,9 +140,9 @@ def make_controller(kind: str, sim: Simulator, policy: Policy | None = None,
         else:
             ctrl = PolicyController(policy, sim)
         own = policy.local_detour
-        width, pixel = policy.network.sensor_width, float(policy.sensor_pixel)
+        view = {"width": policy.network.sensor_width, "pixel": float(policy.sensor_pixel)}
     else:
         raise ValueError(f"unknown controller {kind!r}; expected one of {', '.join(CONTROLLERS)}")
     if (local_detour or own) == "sensor":
-        return DetouredController(ctrl, sim, width, pixel)
+        return DetouredController(ctrl, sim, **view)
     return ctrl

@@ -34,6 +34,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from planner.geometry.world import World
+from planner.local.repulsion import voxel_offsets
 from planner.sim.frame import local_frame
 from planner.sim.sensor import Sensor
 
@@ -78,10 +79,8 @@ class LocalDetour:
         self.reach = 0.5 * self.width * self.pixel
         half = (self.width - 1) // 2
         self._centre = (half * self.width + half) * self.width + half
-        grid = self.pixel * (np.arange(self.width) - half)
         # Voxel centre offsets in the image frame (p, e1, e2), a, shape (W³, 3).
-        self._offsets = np.stack(np.meshgrid(grid, grid, grid, indexing="ij"),
-                                 axis=-1).reshape(-1, 3)
+        self._offsets = voxel_offsets(self.width, self.pixel).reshape(-1, 3)
         self._src, self._dst, self._length = _neighbour_template(self.width, self.pixel)
         ijk = np.abs(np.arange(self.width) - half)
         i, j, k = np.meshgrid(ijk, ijk, ijk, indexing="ij")
@@ -236,8 +235,3 @@ class DetouredController:
         subgoals, blocked = self.detour.subgoals(positions, targets, self.sim.world)
         self.detour_steps += int(np.count_nonzero(blocked))
         return self.inner.act(positions, orientations, subgoals, plain=~blocked)
-
-    def __getattr__(self, name):  # reset, turns, observe … of the controller it wraps
-        if name == "inner":  # not set yet: no recursion
-            raise AttributeError(name)
-        return getattr(self.inner, name)

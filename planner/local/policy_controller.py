@@ -107,12 +107,15 @@ class FramedPolicyController:
         (the local detour's choice where the image shows the way clear).
         """
         images, goals, (e1, e2), v_f = self.observe(positions, orientations, targets)
-        goals_t = torch.from_numpy(goals)
-        raw = self.actor(torch.from_numpy(images), goals_t).numpy()
-        if plain is not None and np.any(plain):
+        plain = (np.zeros(len(goals), dtype=bool) if plain is None
+                 else np.asarray(plain, dtype=bool))
+        raw = np.empty((len(goals), 2), dtype=np.float32)
+        if plain.any():  # no forward pass for them: most steps of a flight in the open
             turn = float(getattr(self.actor, "turn", 2.0))
-            raw[plain] = greedy_action(goals_t[torch.from_numpy(np.asarray(plain))],
-                                       turn).numpy()
+            raw[plain] = greedy_action(torch.from_numpy(goals[plain]), turn).numpy()
+        if not plain.all():
+            raw[~plain] = self.actor(torch.from_numpy(images[~plain]),
+                                     torch.from_numpy(goals[~plain])).numpy()
         w = raw.astype(np.float64) * (self.policy.w_max * v_f / self.policy.v_sp
                                       / self.robot.w_max)[:, None]
         w /= np.maximum(1.0, np.linalg.norm(w, axis=1))[:, None]
