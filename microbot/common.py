@@ -78,11 +78,17 @@ LOCAL_DETOUR_OPTION = typer.Option(None, "--local-detour", help="Override the lo
                                    "(the shipped one: sensor); none for greedy and potential.")
 
 
+def check_choice(value: Optional[str], choices: tuple, option: str) -> None:
+    """``value`` is one of ``choices`` (None: the option was not given), else exit 2."""
+    if value is not None and value not in choices:
+        fail(f"{option}: expected {', '.join(choices[:-1])} or {choices[-1]} (got {value!r})"
+             if len(choices) > 1 else f"{option}: expected {choices[0]} (got {value!r})")
+
+
 def check_local_detour(local_detour: Optional[str]) -> None:
     from planner.local.policy_io import LOCAL_DETOURS
 
-    if local_detour is not None and local_detour not in LOCAL_DETOURS:
-        fail(f"--local-detour: expected {' or '.join(LOCAL_DETOURS)} (got {local_detour!r})")
+    check_choice(local_detour, LOCAL_DETOURS, "--local-detour")
 
 
 def check_executor(backend: Optional[str], workers: Optional[int],
@@ -101,9 +107,7 @@ def check_flight(controller: str, max_steps: int, seed: int, movie: bool,
     """The options every command that flies a robot through the hierarchy takes."""
     from planner.local.controllers import CONTROLLERS
 
-    if controller not in CONTROLLERS:
-        fail(f"--controller: expected {', '.join(CONTROLLERS[:-1])} or {CONTROLLERS[-1]} "
-             f"(got {controller!r})")
+    check_choice(controller, CONTROLLERS, "--controller")
     if max_steps < 0:
         fail(f"--max-steps: must be >= 0 (got {max_steps})")
     if seed < 0:
@@ -115,15 +119,13 @@ def check_flight(controller: str, max_steps: int, seed: int, movie: bool,
 def check_proxy(proxy: str) -> None:
     from planner.hierarchy import PROXY_RULES
 
-    if proxy not in PROXY_RULES:
-        fail(f"--proxy: expected {' or '.join(PROXY_RULES)} (got {proxy!r})")
+    check_choice(proxy, PROXY_RULES, "--proxy")
 
 
 def check_global_map(global_map: str) -> None:
     from planner.hierarchy import GLOBAL_MAPS
 
-    if global_map not in GLOBAL_MAPS:
-        fail(f"--global-map: expected {' or '.join(GLOBAL_MAPS)} (got {global_map!r})")
+    check_choice(global_map, GLOBAL_MAPS, "--global-map")
 
 
 def replan_steps(replan_every: Optional[int]) -> Optional[int]:

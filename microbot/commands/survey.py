@@ -10,10 +10,10 @@ import typer
 from microbot.common import (CONTROLLER_OPTION, EXECUTOR_HELP, GLOBAL_MAP_OPTION, JSON_HELP,
                              LOCAL_DETOUR_OPTION, LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION,
                              PROXY_OPTION, RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION, SEED_OPTION,
-                             SPACING_OPTION, VESSEL_HELP, WORKERS_OPTION, check_executor,
-                             check_flight, check_global_map, check_local_detour, check_positive,
-                             check_proxy, check_writable_dir, command, emit, fail, out,
-                             parse_vector, progress, replan_steps)
+                             SPACING_OPTION, VESSEL_HELP, WORKERS_OPTION, check_choice,
+                             check_executor, check_flight, check_global_map, check_local_detour,
+                             check_positive, check_proxy, check_writable_dir, command, emit, fail,
+                             out, parse_vector, progress, replan_steps)
 from microbot.scenes import build_world, refuse_moving_cells, scene_with_overrides
 
 
@@ -66,8 +66,7 @@ def survey(
     from planner.hierarchy import LoopConfig
     from planner.survey import PATTERNS, SurveyConfig, SurveyError, run_survey
 
-    if pattern not in PATTERNS:
-        fail(f"--pattern: expected {' or '.join(PATTERNS)} (got {pattern!r})")
+    check_choice(pattern, PATTERNS, "--pattern")
     check_flight(controller, max_steps, seed, movie, out_dir)
     check_proxy(proxy)
     check_global_map(global_map)

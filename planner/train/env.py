@@ -70,9 +70,9 @@ def scene_world(scene: str | Path) -> tuple[World, RobotSpec, FlowSpec]:
     """World, robot and flow of a scene: ``"free"`` (free space), a scene YAML file, or the
     name of a bundled scene (``"curved"``, ``"train-r12-f10.yaml"``; an existing path wins).
 
-    A relative path that does not exist from the working folder is also looked up from the
-    top of the checkout, as ``microbot train`` does, so ``"data/curved.yaml"`` works from any
-    folder of a checkout.
+    ``"data/NAME.yaml"`` is the bundled scene where no such file lies under the working
+    folder (:func:`planner.config.scene_file.load_scene`), so the repository's own scene names
+    work from any folder and from an installed wheel.
 
     Raises
     ------
@@ -81,12 +81,7 @@ def scene_world(scene: str | Path) -> tuple[World, RobotSpec, FlowSpec]:
     """
     if str(scene) == "free":
         return World.build(VesselSpec("free")), RobotSpec(), FlowSpec()
-    path = Path(scene)
-    if not path.exists() and not path.is_absolute():
-        beside = Path(__file__).resolve().parents[2] / path
-        if beside.exists():
-            path = beside
-    spec = load_scene(path)
+    spec = load_scene(scene)
     return World.from_scene(spec), spec.robot, spec.flow
 
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
@@ -126,10 +125,9 @@ def build_worlds(cfg: TrainConfig) -> list[TrainingWorld]:
         if name == "free":
             vessel, rbc = VesselSpec("free"), RbcSpec()
         else:
-            path = Path(name.removeprefix(BLOCKED_PREFIX))
-            if not path.exists():  # relative to the checkout, whatever the working folder
-                path = Path(__file__).resolve().parents[2] / path
-            scene = load_scene(path)
+            # load_scene reads "data/NAME.yaml" as the bundled scene where no such file lies
+            # under the working folder, so a config trains from any folder or an installed wheel
+            scene = load_scene(name.removeprefix(BLOCKED_PREFIX))
             vessel, rbc = scene.vessel, scene.rbc
         world, sim, sensor = make_world(vessel, rbc, cfg)
         guide = PathGuide(world) if blocked and cfg.guide_prob else None
