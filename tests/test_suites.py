@@ -38,6 +38,7 @@ def test_summary_stats_exact_values():
         "success_rate": 0.75,
         "median_steps": 20.0,           # of the successful runs 10, 30, 20 (all four: 25)
         "time_ratio": 1.25,             # mean of 1.5, 1.0, 1.25
+        "time_ratio_se": pytest.approx(0.25 / math.sqrt(3)),  # their SD 0.25 over √3
         "collisions_per_step": 10 / 160,  # all collisions over all steps
         "replans": 1.0,                 # per run: 4 / 4
     }
@@ -54,6 +55,7 @@ def test_summary_stats_of_no_success_and_of_nothing():
     s = summary_stats([row(False, 40, None, collisions=4)])
     assert s["success_rate"] == 0.0 and s["collisions_per_step"] == 0.1
     assert math.isnan(s["median_steps"]) and math.isnan(s["time_ratio"])
+    assert math.isnan(s["time_ratio_se"])  # no spread from fewer than two successes
     empty = summary_stats([])
     assert empty["runs"] == 0
     assert all(math.isnan(empty[k]) for k in empty if k != "runs")
@@ -71,6 +73,30 @@ def test_summarise_groups_by_suite_and_controller_in_first_seen_order():
     assert out[1]["success_rate"] == 0.0
 
 
+def case_row(controller, config, seed, reached, time_ratio):
+    return {**row(reached, 10, time_ratio, group="g", controller=controller),
+            "config": config, "seed": seed}
+
+
+def test_vs_greedy_pairs_the_same_cases_and_counts_arrivals():
+    rows = [case_row("greedy", "a", 0, True, 1.10), case_row("greedy", "a", 1, True, 1.30),
+            case_row("greedy", "b", 0, False, None), case_row("greedy", "b", 1, True, 1.00),
+            # the policy: sooner on a/0 by 0.10 and on a/1 by 0.20, arrives where greedy did
+            # not (b/0), fails b/1; a/2 has no greedy run and is not compared
+            case_row("policy", "a", 0, True, 1.00), case_row("policy", "a", 1, True, 1.10),
+            case_row("policy", "b", 0, True, 1.50), case_row("policy", "b", 1, False, None),
+            case_row("policy", "a", 2, True, 9.00)]
+    greedy, policy = summarise(rows)
+    assert "vs_greedy" not in greedy
+    v = policy["vs_greedy"]
+    assert v["baseline"] == "greedy" and v["more_arrivals"] == 0 and v["pairs"] == 2
+    assert v["time_ratio_diff"] == pytest.approx(-0.15)
+    assert v["time_ratio_diff_se"] == pytest.approx(0.05)  # SD of (-0.1, -0.2) is 0.0707 / √2
+    # Rows that do not name their case (no config/seed) are not paired.
+    plain = summarise([row(True, 10, 1.0, controller="policy"), row(True, 10, 1.1)])
+    assert "vs_greedy" not in plain[0]
+
+
 def test_groups_of_the_protocol():
     cases = {c.suite: c for s in SUITES.values() for c in s.cases(runs=1)}
     assert group_of(cases["free-8"]) == "free-8"  # all eight targets report together
@@ -83,20 +109,31 @@ def test_groups_of_the_protocol():
 def test_evaluate_summary_is_the_statistics_of_its_rows(tmp_path):
     out = tmp_path / "eval"
     res = CliRunner().invoke(app, ["evaluate", "--suite", "free-8", "--seeds", "1",
-                                   "--controller", "greedy", "--out", str(out), "--json"])
+                                   "--controller", "all", "--out", str(out), "--json"])
     assert res.exit_code == 0, res.output
     result = json.loads(res.stdout)
     with open(out / "runs.csv") as fh:
         rows = list(csv.DictReader(fh))
-    assert len(rows) == 8
+    assert len(rows) == 3 * 8
     records = [{"reached": r["reached"] == "True", "steps": int(r["steps"]),
                 "time_ratio": float(r["time_ratio"]) if r["time_ratio"] else None,
-                "collisions": int(r["collisions"]), "replans": int(r["replans"])}
+                "collisions": int(r["collisions"]), "replans": int(r["replans"]),
+                "controller": r["controller"], "config": r["config"], "seed": int(r["seed"])}
                for r in rows]
-    (suite,) = result["suites"]
-    expected = summary_stats(records)
-    for key, value in expected.items():
-        assert suite[key] == pytest.approx(value, rel=1e-12, nan_ok=True), key
+    by_controller = {s["controller"]: s for s in result["suites"]}
+    assert sorted(by_controller) == ["greedy", "policy", "potential"]
+    for controller, suite in by_controller.items():
+        mine = [r for r in records if r["controller"] == controller]
+        for key, value in summary_stats(mine).items():
+            assert suite[key] == pytest.approx(value, rel=1e-12, nan_ok=True), key
+        if controller == "greedy":
+            assert "vs_greedy" not in suite
+            continue
+        pairs = {(r["config"], r["seed"]): r["time_ratio"] for r in records
+                 if r["controller"] == "greedy"}
+        diffs = [r["time_ratio"] - pairs[(r["config"], r["seed"])] for r in mine]
+        assert suite["vs_greedy"]["pairs"] == 8
+        assert suite["vs_greedy"]["time_ratio_diff"] == pytest.approx(sum(diffs) / 8, abs=1e-12)
 
 
 def test_evaluate_help_names_every_suite():

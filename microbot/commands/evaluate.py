@@ -263,15 +263,34 @@ def _render(r: dict) -> None:
     t = Table(title="microbot evaluate", box=box.SIMPLE_HEAD, padding=(0, 1))
     t.add_column("suite", no_wrap=True)
     t.add_column("ctrl", no_wrap=True)
-    for col in ("runs", "success", "steps", "t ratio", "coll/step", "replans", "turn/step"):
+    paired = any("vs_greedy" in s for s in r["suites"])
+    columns = ("runs", "success", "steps", "t ratio", "coll/step", "replans", "turn/step")
+    for col in columns + (("vs greedy",) if paired else ()):
         t.add_column(col, justify="right", no_wrap=True)
     fmt = lambda x, f: "—" if x is None or x != x else format(x, f)  # noqa: E731
     for s in r["suites"]:
-        t.add_row(s["name"], s["controller"], str(s["runs"]), fmt(s["success_rate"], ".0%"),
-                  fmt(s["median_steps"], ".0f"), fmt(s["time_ratio"], ".3f"),
-                  fmt(s["collisions_per_step"], ".3f"), fmt(s["replans"], ".2f"),
-                  fmt(s.get("turn_per_step"), ".3f"))
+        cells = [s["name"], s["controller"], str(s["runs"]), fmt(s["success_rate"], ".0%"),
+                 fmt(s["median_steps"], ".0f"), fmt(s["time_ratio"], ".3f"),
+                 fmt(s["collisions_per_step"], ".3f"), fmt(s["replans"], ".2f"),
+                 fmt(s.get("turn_per_step"), ".3f")]
+        if paired:
+            cells.append(_versus(s.get("vs_greedy"), fmt))
+        t.add_row(*cells)
     out.print(t)
     out.print("steps: median of successful runs; t ratio: steps × control_dt × v_sp / shortest "
               "path (1 = ideal); coll/step: reverted substeps per control step; turn/step: "
-              "mean angle between consecutive headings, rad")
+              "mean angle between consecutive headings, rad"
+              + ("; vs greedy: arrivals gained over the same cases, and Δ t ratio, the mean "
+                 "of (this − greedy) over the cases both reached ± its standard error "
+                 "(negative: sooner)" if paired else ""))
+
+
+def _versus(v: dict | None, fmt) -> str:
+    """``+3 arrivals, -0.030 ± 0.010``: the paired comparison with greedy, for the table."""
+    if v is None:
+        return ""
+    parts = [f"{v['more_arrivals']:+d} arrivals"] if v["more_arrivals"] else []
+    if v["pairs"]:
+        parts.append(f"{fmt(v['time_ratio_diff'], '+.3f')} ± "
+                     f"{fmt(v['time_ratio_diff_se'], '.3f')}")
+    return ", ".join(parts)

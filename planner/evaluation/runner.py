@@ -9,6 +9,7 @@ import functools
 from pathlib import Path
 from typing import Callable, Iterable, Optional
 
+from planner.evaluation.compare import BASELINE, paired_with_baseline
 from planner.evaluation.suites import Case, group_of, keep_clear, motion_stats, summary_stats
 from planner.geometry.world import World
 from planner.global_planner.planner import GlobalPlanner
@@ -84,7 +85,9 @@ def evaluate_cases(cases: Iterable[Case], controllers: tuple[str, ...],
 
 def summarise(rows: list[dict]) -> list[dict]:
     """One entry per (group, controller), in first-seen order (docs/method.md §9 ``evaluate``
-    keys), with the global map and proxy rule the group flew when the rows record them."""
+    keys), with the global map and proxy rule the group flew when the rows record them, and,
+    for a controller other than greedy where greedy flew the same cases, ``vs_greedy``: the
+    case-by-case comparison of :func:`~planner.evaluation.compare.paired_with_baseline`."""
     groups: dict[tuple[str, str], list[dict]] = {}
     for r in rows:
         groups.setdefault((r["group"], r["controller"]), []).append(r)
@@ -96,6 +99,9 @@ def summarise(rows: list[dict]) -> list[dict]:
         for key in ("global_map", "proxy"):
             if key in rs[0]:
                 entry[key] = rs[0][key]
+        base = groups.get((g, BASELINE))
+        if c != BASELINE and base and all("seed" in r and "config" in r for r in rs + base):
+            entry["vs_greedy"] = paired_with_baseline(rs + base, c)
         out.append(entry)
     return out
 

@@ -26,6 +26,7 @@ import numpy as np
 from planner.config import (CellSpec, FlowKind, FlowSpec, RbcSpec, RobotSpec, SceneSpec,
                             VesselSpec, default_endpoints, load_scene)
 from planner.config.specs import MotionKind, MotionSpec
+from planner.evaluation.compare import standard_error
 
 FREE_TARGETS = [tuple(30.0 * np.array(s)) for s in itertools.product((1, -1), repeat=3)]
 #: occluded: start-to-target distance and the blocking cell's scale (docs/method.md §8).
@@ -267,7 +268,8 @@ def keep_clear(case: Case) -> np.ndarray:
 
 
 def summary_stats(rows: list[dict]) -> dict:
-    """Success rate, median steps of successful runs, mean time ratio, collisions per step."""
+    """Success rate, median steps of successful runs, mean time ratio (and its standard error)
+    over them, collisions per step, re-plans per run."""
     n = len(rows)
     ok = [r for r in rows if r["reached"]]
     steps = sum(r["steps"] for r in rows)
@@ -277,6 +279,7 @@ def summary_stats(rows: list[dict]) -> dict:
         "success_rate": len(ok) / n if n else math.nan,
         "median_steps": float(np.median([r["steps"] for r in ok])) if ok else math.nan,
         "time_ratio": float(np.mean(ratios)) if ratios else math.nan,
+        "time_ratio_se": standard_error(ratios),
         "collisions_per_step": sum(r["collisions"] for r in rows) / steps if steps else math.nan,
         "replans": sum(r["replans"] for r in rows) / n if n else math.nan,
     }
