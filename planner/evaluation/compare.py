@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-#: The controller every other one is compared with (SPEC §8: the baseline to beat).
+#: The controller every other one is compared with (docs/method.md §8: the baseline to beat).
 BASELINE = "greedy"
 
 

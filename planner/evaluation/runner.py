@@ -13,7 +13,7 @@ from planner.evaluation.compare import BASELINE, paired_with_baseline
 from planner.evaluation.suites import Case, group_of, keep_clear, motion_stats, summary_stats
 from planner.geometry.world import World
 from planner.global_planner.planner import GlobalPlanner
-from planner.hierarchy import LoopConfig, run_hierarchical
+from planner.hierarchy import LoopConfig, RunResult, run_hierarchical
 
 ROW_COLUMNS = ["suite", "config", "group", "seed", "controller", "reached", "steps", "time",
                "final_distance", "path_length", "lattice_length", "time_ratio", "collisions",
@@ -28,6 +28,43 @@ def cached_policy(path: Optional[str]):
     return load_policy(path)
 
 
+def fly_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = None,
+             spacing: float = 1.0, proxy: str = "sight", global_map: str = "cells",
+             replan_every: Optional[int] = None, local_detour: Optional[str] = None,
+             record: bool = False) -> tuple[World, list[RunResult]]:
+    """The case's world and one :class:`~planner.hierarchy.RunResult` per controller (with its
+    step-by-step record when ``record``). Arguments as :func:`run_case`."""
+    import torch
+
+    torch.set_num_threads(1)
+    loop = case_loop(case, proxy, global_map, replan_every, local_detour)
+    world = World.from_scene(case.scene, keep_clear=keep_clear(case))
+    planner = GlobalPlanner.build(loop.known_world(world), spacing,
+                                  endpoints=(case.scene.start, case.scene.target))
+    plan = planner.plan(case.scene.start, case.scene.target, guide=True)
+    # Among moving cells the re-planner's lattice is the vessel's alone: one for all controllers.
+    vessel_planner = None
+    if case.scene.rbc.motion.moving and loop.global_map == "cells":
+        vessel_planner = GlobalPlanner.build(world.vessel_only, spacing,
+                                             endpoints=(case.scene.start, case.scene.target))
+    results = []
+    for name in controllers:
+        policy = cached_policy(model) if name == "policy" else None
+        results.append(run_hierarchical(world, case.scene, name, policy, seed=case.seed,
+                                        loop=loop, plan=plan, record=record,
+                                        vessel_planner=vessel_planner))
+    return world, results
+
+
+def case_loop(case: Case, proxy: str = "sight", global_map: str = "cells",
+              replan_every: Optional[int] = None,
+              local_detour: Optional[str] = None) -> LoopConfig:
+    """The loop a case flies: its own proxy rule or global map (the sensing suites') wins."""
+    return LoopConfig(max_steps=case.max_steps, proxy=case.proxy or proxy,
+                      global_map=case.global_map or global_map, replan_every=replan_every,
+                      local_detour=local_detour)
+
+
 def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = None,
              spacing: float = 1.0, proxy: str = "sight", global_map: str = "cells",
              replan_every: Optional[int] = None,
@@ -38,30 +75,12 @@ def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = No
     :class:`planner.hierarchy.LoopConfig`; a case's own proxy rule or global map (the sensing
     suites') wins over ``proxy`` and ``global_map``.
     """
-    import torch
-
-    torch.set_num_threads(1)
-    loop = LoopConfig(max_steps=case.max_steps, proxy=case.proxy or proxy,
-                      global_map=case.global_map or global_map, replan_every=replan_every,
-                      local_detour=local_detour)
-    world = World.from_scene(case.scene, keep_clear=keep_clear(case))
-    planner = GlobalPlanner.build(loop.known_world(world), spacing,
-                                  endpoints=(case.scene.start, case.scene.target))
-    plan = planner.plan(case.scene.start, case.scene.target, guide=True)
-    # Among moving cells the re-planner's lattice is the vessel's alone: one for all controllers.
-    vessel_planner = None
-    if case.scene.rbc.motion.moving and loop.global_map == "cells":
-        vessel_planner = GlobalPlanner.build(world.vessel_only, spacing,
-                                             endpoints=(case.scene.start, case.scene.target))
-    rows = []
-    for name in controllers:
-        policy = cached_policy(model) if name == "policy" else None
-        result = run_hierarchical(world, case.scene, name, policy, seed=case.seed, loop=loop,
-                                  plan=plan, record=False, vessel_planner=vessel_planner)
-        rows.append({"suite": case.suite, "config": case.config, "group": group_of(case),
-                     "seed": case.seed, **result.summary(), "global_map": loop.global_map,
-                     "proxy": loop.proxy})
-    return rows
+    loop = case_loop(case, proxy, global_map, replan_every, local_detour)
+    _, results = fly_case(case, controllers, model, spacing, proxy, global_map, replan_every,
+                          local_detour)
+    return [{"suite": case.suite, "config": case.config, "group": group_of(case),
+             "seed": case.seed, **result.summary(), "global_map": loop.global_map,
+             "proxy": loop.proxy} for result in results]
 
 
 def evaluate_cases(cases: Iterable[Case], controllers: tuple[str, ...],
