@@ -84,16 +84,18 @@ class FramedPolicyController:
         self.previous_e1 = e1
         return e1, e2
 
-    def observe(self, positions, orientations, targets):
-        """Images (N, W, W, W), goal inputs (N, 6), frames (e1, e2) and speeds v_f (N,)."""
+    def observe(self, positions, orientations, targets, sensed: np.ndarray | None = None):
+        """Images (S, W, W, W) of the ``sensed`` robots (N,) bool, default all, in their
+        order; goal inputs (N, 6), frames (e1, e2) and speeds v_f (N,) of every robot."""
         positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
         targets = np.broadcast_to(np.asarray(targets, dtype=np.float64).reshape(-1, 3),
                                   positions.shape)
         flow = self.sim.flow_velocity(positions)
         p_f, v_f = effective_direction(orientations, flow, self.robot.v_sp)
         e1, e2 = self.frames(positions, p_f, targets)
-        images = framed_images(self.sim.world, positions, p_f, e1, e2, self.width, self.pixel,
-                               self.policy.sensor_rule)
+        s = slice(None) if sensed is None else np.asarray(sensed, dtype=bool)
+        images = framed_images(self.sim.world, positions[s], p_f[s], e1[s], e2[s], self.width,
+                               self.pixel, self.policy.sensor_rule)
         goals = framed_goal_vector(positions, p_f, e1, e2, targets, self.reach)
         return images, goals, (e1, e2), v_f
 
@@ -106,15 +108,16 @@ class FramedPolicyController:
         input, the action a residual actor's ``clear`` gate gives where nothing is on the way
         (the local detour's choice where the image shows the way clear).
         """
-        images, goals, (e1, e2), v_f = self.observe(positions, orientations, targets)
-        plain = (np.zeros(len(goals), dtype=bool) if plain is None
-                 else np.asarray(plain, dtype=bool))
-        raw = np.empty((len(goals), 2), dtype=np.float32)
-        if plain.any():  # no forward pass for them: most steps of a flight in the open
+        n = len(np.asarray(positions).reshape(-1, 3))
+        plain = np.zeros(n, dtype=bool) if plain is None else np.asarray(plain, dtype=bool)
+        # Plain robots need neither an image nor a forward pass: most steps of a flight.
+        images, goals, (e1, e2), v_f = self.observe(positions, orientations, targets, ~plain)
+        raw = np.empty((n, 2), dtype=np.float32)
+        if plain.any():
             turn = float(getattr(self.actor, "turn", 2.0))
             raw[plain] = greedy_action(torch.from_numpy(goals[plain]), turn).numpy()
         if not plain.all():
-            raw[~plain] = self.actor(torch.from_numpy(images[~plain]),
+            raw[~plain] = self.actor(torch.from_numpy(images),
                                      torch.from_numpy(goals[~plain])).numpy()
         w = raw.astype(np.float64) * (self.policy.w_max * v_f / self.policy.v_sp
                                       / self.robot.w_max)[:, None]

@@ -98,7 +98,10 @@ class PotentialController:
             return np.zeros((len(positions), 2))
         flow = self.sim.flow_velocity(positions)
         p_f, _ = effective_direction(orientations, flow, self.robot.v_sp)
-        images = self.sensor.images(positions, p_f, self.sim.world)
-        if plain is not None:
-            images[np.asarray(plain, dtype=bool)] = 0
+        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+        sensed = (np.ones(len(positions), dtype=bool) if plain is None
+                  else ~np.asarray(plain, dtype=bool))
+        # A plain robot's image would be zeroed anyway (no push): it is not taken.
+        images = np.zeros((len(positions),) + (self.sensor.width,) * 3, dtype=np.uint8)
+        images[sensed] = self.sensor.images(positions[sensed], p_f[sensed], self.sim.world)
         return turn_toward(self.desired_local(images, to_local(targets - positions, p_f)), turn)
