@@ -186,6 +186,16 @@ def check_writable_file(path: Optional[Path], option: str) -> None:
     check_writable_dir(path.parent if str(path.parent) else Path("."), option)
 
 
+def print_whole(renderable) -> None:
+    """Print a table on stdout; off a terminal (a file, a CI log), at its natural width: there
+    is no window to widen, and rich would cut every cell short to fit 80 columns."""
+    natural = out.measure(renderable, options=out.options.update_width(10_000)).maximum
+    if out.is_terminal or natural <= out.width:
+        out.print(renderable)
+    else:
+        Console(width=natural, highlight=False, markup=False).print(renderable)
+
+
 def emit(result: dict, as_json: bool, render: Callable[[dict], None]) -> None:
     """Print the result: one JSON object on stdout with ``--json``, else a human view."""
     if as_json:

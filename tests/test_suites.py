@@ -150,3 +150,14 @@ def test_fly_case_is_run_case_with_the_run_record():
     assert result.summary() == {k: row[k] for k in result.summary()}
     assert len(result.record.arrays()["position"]) == result.steps + 1
     assert world.feasible(result.record.arrays()["position"]).all()
+
+
+def test_evaluate_table_off_a_terminal_is_printed_whole():
+    # CliRunner is no terminal: the table must not be cut to 80 columns ("fr…", "1.…").
+    res = CliRunner().invoke(app, ["evaluate", "--suite", "free-8", "--seeds", "1",
+                                   "--controller", "both"])
+    assert res.exit_code == 0, res.output
+    rows = [line.split() for line in res.stdout.splitlines() if line.strip().startswith("free-8")]
+    assert [r[1] for r in rows] == ["policy", "greedy"]
+    assert "…" not in res.stdout
+    assert rows[0][-3:] == ["+0.000", "±", "0.000"]  # policy flies greedy's turn in the open

@@ -10,8 +10,8 @@ import typer
 from microbot.common import (EXECUTOR_HELP, GLOBAL_MAP_OPTION, JSON_HELP, LOCAL_DETOUR_OPTION,
                              MODEL_OPTION, PROXY_OPTION, RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION,
                              WORKERS_OPTION, check_executor, check_global_map, check_local_detour,
-                             check_proxy, check_writable_dir, command, emit, fail, out, progress,
-                             replan_steps)
+                             check_proxy, check_writable_dir, command, emit, fail, out,
+                             print_whole, progress, replan_steps)
 
 #: ``--controller`` choices and the controllers each one flies.
 CONTROLLER_SETS = {
@@ -250,7 +250,7 @@ def _render_study(r: dict) -> None:
             t.add_row(s["setting"], s["controller"], str(s["runs"]),
                       fmt(s["success_rate"], ".0%"), fmt(s["median_arrival_time"], ".3f"),
                       fmt(s["mean_hold_distance"], ".2f"))
-    out.print(t)
+    print_whole(t)
     for name, path in r["outputs"].items():
         out.print(f"{name}: {path}")
 
@@ -276,7 +276,7 @@ def _render(r: dict) -> None:
         if paired:
             cells.append(_versus(s.get("vs_greedy"), fmt))
         t.add_row(*cells)
-    out.print(t)
+    print_whole(t)
     out.print("steps: median of successful runs; t ratio: steps × control_dt × v_sp / shortest "
               "path (1 = ideal); coll/step: reverted substeps per control step; turn/step: "
               "mean angle between consecutive headings, rad"
