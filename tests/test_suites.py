@@ -161,3 +161,30 @@ def test_evaluate_table_off_a_terminal_is_printed_whole():
     assert [r[1] for r in rows] == ["policy", "greedy"]
     assert "…" not in res.stdout
     assert rows[0][-3:] == ["+0.000", "±", "0.000"]  # policy flies greedy's turn in the open
+
+
+def test_compare_runs_script_pairs_two_evaluations(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+
+    def write(name, controller, ratios):
+        path = tmp_path / name
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["group", "config", "seed", "controller", "reached", "time_ratio"])
+            for seed, ratio in enumerate(ratios):
+                w.writerow(["g", "c", seed, controller, ratio is not None,
+                            "" if ratio is None else ratio])
+        return path
+
+    a = write("a.csv", "policy", [1.0, 1.1, 1.2])
+    b = write("b.csv", "potential", [1.1, 1.3, None])
+    res = subprocess.run([sys.executable, str(root / "scripts" / "compare_runs.py"), str(a),
+                          str(b)], capture_output=True, text=True, check=True)
+    assert res.stdout.splitlines()[1].split() == ["g", "+1", "2", "-0.1500", "0.0500"]
+    bad = subprocess.run([sys.executable, str(root / "scripts" / "compare_runs.py"), str(a),
+                          str(tmp_path / "missing.csv")], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.startswith("error:")
