@@ -91,3 +91,20 @@ def test_python_dash_m_microbot(fresh_env, tmp_path):
                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     assert "curved" in run.stdout and "train-r50-f10" in run.stdout
+
+
+def test_installed_wheel_reads_the_training_configs_scene_names(fresh_env, tmp_path):
+    # The shipped train-config names its worlds "data/NAME.yaml"; from an empty folder, with
+    # no checkout beside the package, those must resolve to the bundled scenes.
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    code = ("from planner.train.config import TrainConfig\n"
+            "from planner.train.env import scene_world\n"
+            "from planner.train.rollout import build_worlds\n"
+            "scene_world('data/train-r50-f00.yaml')\n"
+            "cfg = TrainConfig(environments=['data/train-r50-f00.yaml',\n"
+            "                                'blocked:data/train-r12-f10.yaml'], n_robots=2)\n"
+            "print(len(build_worlds(cfg)))\n")
+    run = subprocess.run([str(fresh_env / "bin" / "python"), "-c", code], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() == "2"
