@@ -15,7 +15,7 @@ import sys
 
 import numpy as np
 
-from planner.evaluation.runner import fly_case
+from planner.evaluation.runner import case_loop, fly_case
 from planner.evaluation.suites import SUITES
 from planner.geometry.rbc import Cells
 from planner.geometry.world import World
@@ -44,7 +44,7 @@ def main() -> int:
         print(f"error: no configuration {args.config!r} in {args.suite} "
               f"(there: {', '.join(names)})", file=sys.stderr)
         return 2
-    world, (result,) = fly_case(case, (args.controller,), record=True)
+    world, (result,) = fly_case(case, (args.controller,), case_loop(case), record=True)
     rec = result.record.arrays()
     directions = np.random.default_rng(0).standard_normal((args.moves, 3))
     moves = args.length * directions / np.linalg.norm(directions, axis=1)[:, None]

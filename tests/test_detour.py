@@ -4,18 +4,28 @@ flies it gets out of a pocket between a cell and the wall that pins the same pol
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
+from safetensors import safe_open
+from safetensors.torch import save_file
+from typer.testing import CliRunner
 
+from microbot.main import app
 from planner.config import CellSpec, RbcSpec, RobotSpec, VesselSpec
 from planner.errors import ModelError
 from planner.evaluation.runner import keep_clear
 from planner.evaluation.suites import SUITES
 from planner.geometry.world import World
-from planner.local.controllers import make_controller
-from planner.local.detour import LocalDetour
+from planner.local.controllers import GreedyController, make_controller
+from planner.local.detour import DetouredController, LocalDetour
+from planner.local.policy_controller import FramedPolicyController
 from planner.local.policy_io import load_policy, save_policy
+from planner.local.potential import PotentialController
 from planner.sim.dynamics import RobotState, Simulator
+from planner.util.resources import default_policy_path
 
 
 def _one_cell_world():
@@ -74,11 +84,6 @@ def test_local_detour_round_trips_through_the_policy_file(tmp_path):
 
 
 def test_an_unknown_local_detour_is_refused(tmp_path):
-    from safetensors import safe_open
-    from safetensors.torch import save_file
-
-    from planner.util.resources import default_policy_path
-
     with safe_open(str(default_policy_path()), "pt") as fh:
         meta = dict(fh.metadata())
         tensors = {k: fh.get_tensor(k) for k in fh.keys()}
@@ -128,12 +133,6 @@ def test_the_detour_gets_the_shipped_policy_out_of_a_pocket_that_pins_it_without
 
 
 def test_evaluate_local_detour_makes_greedy_get_round_the_occluded_cell():
-    import json
-
-    from typer.testing import CliRunner
-
-    from microbot.main import app
-
     runner = CliRunner()
     rates = {}
     for detour in ("none", "sensor"):
@@ -152,9 +151,6 @@ def test_evaluate_local_detour_makes_greedy_get_round_the_occluded_cell():
 
 
 def test_make_controller_wraps_where_the_file_or_the_override_says():
-    from planner.local.detour import DetouredController
-    from planner.local.policy_controller import FramedPolicyController
-
     sim = Simulator(_one_cell_world(), RobotSpec())
     shipped = load_policy()
     assert isinstance(make_controller("policy", sim, shipped), DetouredController)
@@ -162,8 +158,6 @@ def test_make_controller_wraps_where_the_file_or_the_override_says():
     assert not isinstance(make_controller("potential", sim), DetouredController)
     assert isinstance(make_controller("greedy", sim, None, "sensor"), DetouredController)
     # The previous shipped file: the same weights and gate, no detour.
-    from pathlib import Path
-
     r3 = load_policy(Path(__file__).parents[1] / "models" / "history" / "policy-r3.safetensors")
     assert r3.local_detour == "none"
     for a, b in zip(r3.actor.state_dict().values(), shipped.actor.state_dict().values()):
@@ -173,10 +167,6 @@ def test_make_controller_wraps_where_the_file_or_the_override_says():
 
 
 def test_plain_robots_fly_greedys_turn_whatever_their_image_shows():
-    from planner.local.controllers import GreedyController
-    from planner.local.policy_controller import FramedPolicyController
-    from planner.local.potential import PotentialController
-
     rng = np.random.default_rng(5)
     # Within the field's 6.5 a range of the cell's face, heading at it.
     pos = rng.uniform(-3.0, 3.0, (8, 3)) + np.array([0.0, 0.0, 4.0])
@@ -199,12 +189,6 @@ def test_plain_robots_fly_greedys_turn_whatever_their_image_shows():
 
 
 def test_plan_reports_the_steps_the_detour_flew(tmp_path):
-    import json
-
-    from typer.testing import CliRunner
-
-    from microbot.main import app
-
     scene = tmp_path / "one-cell.yaml"
     scene.write_text("vessel: {kind: free}\n"
                      "rbc: {cells: [{center: [0, 0, 12], axis: [0, 0, 1], scale: 2.0}]}\n"

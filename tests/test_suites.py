@@ -11,7 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from microbot.main import app
-from planner.evaluation.runner import fly_case, run_case, summarise
+from planner.evaluation.runner import case_loop, fly_case, run_case, summarise
 from planner.evaluation.suites import SUITES, group_of, summary_stats
 
 
@@ -146,7 +146,7 @@ def test_evaluate_help_names_every_suite():
 def test_fly_case_is_run_case_with_the_run_record():
     case = next(SUITES["occluded"].cases(runs=1))
     (row,) = run_case(case, ("greedy",))
-    world, (result,) = fly_case(case, ("greedy",), record=True)
+    world, (result,) = fly_case(case, ("greedy",), case_loop(case), record=True)
     assert result.summary() == {k: row[k] for k in result.summary()}
     assert len(result.record.arrays()["position"]) == result.steps + 1
     assert world.feasible(result.record.arrays()["position"]).all()

@@ -28,16 +28,23 @@ def cached_policy(path: Optional[str]):
     return load_policy(path)
 
 
-def fly_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = None,
-             spacing: float = 1.0, proxy: str = "sight", global_map: str = "cells",
-             replan_every: Optional[int] = None, local_detour: Optional[str] = None,
+def case_loop(case: Case, proxy: str = "sight", global_map: str = "cells",
+              replan_every: Optional[int] = None,
+              local_detour: Optional[str] = None) -> LoopConfig:
+    """The loop a case flies: its own proxy rule or global map (the sensing suites') wins."""
+    return LoopConfig(max_steps=case.max_steps, proxy=case.proxy or proxy,
+                      global_map=case.global_map or global_map, replan_every=replan_every,
+                      local_detour=local_detour)
+
+
+def fly_case(case: Case, controllers: tuple[str, ...], loop: LoopConfig,
+             model: Optional[str] = None, spacing: float = 1.0,
              record: bool = False) -> tuple[World, list[RunResult]]:
-    """The case's world and one :class:`~planner.hierarchy.RunResult` per controller (with its
-    step-by-step record when ``record``). Arguments as :func:`run_case`."""
+    """The case's world and one :class:`~planner.hierarchy.RunResult` per controller flown
+    under ``loop`` (:func:`case_loop`), with its step-by-step record when ``record``."""
     import torch
 
     torch.set_num_threads(1)
-    loop = case_loop(case, proxy, global_map, replan_every, local_detour)
     world = World.from_scene(case.scene, keep_clear=keep_clear(case))
     planner = GlobalPlanner.build(loop.known_world(world), spacing,
                                   endpoints=(case.scene.start, case.scene.target))
@@ -56,15 +63,6 @@ def fly_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = No
     return world, results
 
 
-def case_loop(case: Case, proxy: str = "sight", global_map: str = "cells",
-              replan_every: Optional[int] = None,
-              local_detour: Optional[str] = None) -> LoopConfig:
-    """The loop a case flies: its own proxy rule or global map (the sensing suites') wins."""
-    return LoopConfig(max_steps=case.max_steps, proxy=case.proxy or proxy,
-                      global_map=case.global_map or global_map, replan_every=replan_every,
-                      local_detour=local_detour)
-
-
 def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = None,
              spacing: float = 1.0, proxy: str = "sight", global_map: str = "cells",
              replan_every: Optional[int] = None,
@@ -76,8 +74,7 @@ def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = No
     suites') wins over ``proxy`` and ``global_map``.
     """
     loop = case_loop(case, proxy, global_map, replan_every, local_detour)
-    _, results = fly_case(case, controllers, model, spacing, proxy, global_map, replan_every,
-                          local_detour)
+    _, results = fly_case(case, controllers, loop, model, spacing)
     return [{"suite": case.suite, "config": case.config, "group": group_of(case),
              "seed": case.seed, **result.summary(), "global_map": loop.global_map,
              "proxy": loop.proxy} for result in results]

@@ -40,9 +40,10 @@ import numpy as np
 
 from planner.errors import PlanningError
 from planner.geometry.kernels import threads_for
+from planner.geometry.neighbours import neighbour_offsets, offset_lengths
 from planner.global_planner import sparse_grid
 from planner.global_planner.grid_dijkstra import SEARCH_BYTES_PER_NODE
-from planner.global_planner.sparse_grid import BLOCK_POINTS, BlockGrid, neighbour_offsets
+from planner.global_planner.sparse_grid import BLOCK_POINTS, BlockGrid
 
 __all__ = ["Lattice", "build_lattice", "assemble_lattice", "lattice_box", "neighbour_offsets",
            "estimate_memory", "check_memory", "available_memory"]
@@ -195,8 +196,7 @@ class Lattice:
         guess = 13 * n
         check_memory("lattice graph", n, guess, BYTES_PER_EDGE * guess + CSR_BYTES_PER_NODE * n,
                      self.memory_budget, hint)
-        offsets = (sparse_grid.neighbour_offsets() if self.directed
-                   else sparse_grid.upper_offsets())
+        offsets = neighbour_offsets() if self.directed else sparse_grid.upper_offsets()
         counts = np.empty(n, dtype=np.int64)
         self._neighbour_counts(offsets, counts)
         indptr = np.zeros(n + 1, dtype=np.int32)
@@ -208,7 +208,7 @@ class Lattice:
         b = self.blocks
         with threads_for(n):
             sparse_grid.fill_csr(b.cells, b.ids.reshape(-1), b.jumps(offsets),
-                                 sparse_grid.offset_lengths(offsets, self.spacing), indptr,
+                                 offset_lengths(offsets, self.spacing), indptr,
                                  indices, data)
         graph = sp.csr_matrix((data, indices, indptr), shape=(n, n))
         graph.has_sorted_indices = True

@@ -62,7 +62,7 @@ from planner.global_planner.replan_kernels import (UNSEEN, move_cells, point_cov
                                                    shell_offset, window_search)
 from planner.global_planner.shortest_path import scan_offsets, walk_predecessors
 from planner.global_planner.smoothing import smooth_path
-from planner.global_planner.sparse_grid import offset_lengths
+from planner.geometry.neighbours import offset_lengths
 from planner.global_planner.visibility import Visibility
 
 __all__ = ["Replanner"]

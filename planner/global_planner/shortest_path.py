@@ -29,7 +29,7 @@ from numba import njit
 from planner.errors import PlanningError
 from planner.global_planner.grid_dijkstra import NO_PREDECESSOR, grid_dijkstra
 from planner.global_planner.lattice import Lattice, check_memory
-from planner.global_planner.sparse_grid import neighbour_offsets, offset_lengths
+from planner.geometry.neighbours import neighbour_offsets, offset_lengths
 
 BACKENDS = ("grid", "scipy", "networkx")
 #: The backend used when none is named.

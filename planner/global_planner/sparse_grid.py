@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from planner.geometry.kernels import feasible
+from planner.geometry.neighbours import neighbour_offsets
 
 #: Points per block edge (a power of two: block and local index are a shift and a mask).
 BLOCK = 8
@@ -312,25 +313,10 @@ def from_dense_mask(mask: np.ndarray) -> tuple[BlockGrid, np.ndarray]:
     return from_mask_blocks(shape, coords.astype(np.int64), blocks)
 
 
-def neighbour_offsets() -> np.ndarray:
-    """The 26 neighbour offsets (di, dj, dk), int64 (26, 3), in lexicographic order.
-
-    That is the order of their C-order index jumps, hence of the neighbours' node ids: the
-    first 13 lead to smaller ids, the last 13 (:func:`upper_offsets`) to larger ones.
-    """
-    span = (-1, 0, 1)
-    return np.array([(a, b, c) for a in span for b in span for c in span
-                     if (a, b, c) != (0, 0, 0)], dtype=np.int64)
-
-
 def upper_offsets() -> np.ndarray:
-    """The 13 offsets toward larger node ids, int64 (13, 3), ascending."""
+    """The 13 offsets toward larger node ids, int64 (13, 3), ascending (the last 13 of
+    :func:`~planner.geometry.neighbours.neighbour_offsets`)."""
     return np.ascontiguousarray(neighbour_offsets()[13:])
-
-
-def offset_lengths(offsets: np.ndarray, spacing: float) -> np.ndarray:
-    """Edge length of each offset, float64: h, h√2 or h√3, a."""
-    return spacing * np.sqrt((offsets**2).sum(axis=1))
 
 
 @njit(cache=True, parallel=True)

@@ -33,6 +33,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from planner.geometry.neighbours import neighbour_offsets, offset_lengths
 from planner.geometry.world import World
 from planner.local.repulsion import voxel_offsets
 from planner.sim.frame import local_frame
@@ -42,20 +43,17 @@ from planner.sim.sensor import Sensor
 def _neighbour_template(width: int, pixel: float):
     """Edges of the W³ voxel lattice, 26 neighbours: (src, dst, length a), each (E,)."""
     idx = np.arange(width ** 3).reshape(width, width, width)
-    src, dst, length = [], [], []
-    for di in (-1, 0, 1):
-        for dj in (-1, 0, 1):
-            for dk in (-1, 0, 1):
-                if di == dj == dk == 0:
-                    continue
-                a = idx[max(0, -di):width - max(0, di), max(0, -dj):width - max(0, dj),
-                        max(0, -dk):width - max(0, dk)]
-                b = idx[max(0, di):width + min(0, di), max(0, dj):width + min(0, dj),
-                        max(0, dk):width + min(0, dk)]
-                src.append(a.ravel())
-                dst.append(b.ravel())
-                length.append(np.full(a.size, pixel * np.sqrt(di * di + dj * dj + dk * dk)))
-    return np.concatenate(src), np.concatenate(dst), np.concatenate(length)
+    offsets = neighbour_offsets()
+    src, dst = [], []
+    for di, dj, dk in offsets:  # 26 slices, once per detour
+        a = idx[max(0, -di):width - max(0, di), max(0, -dj):width - max(0, dj),
+                max(0, -dk):width - max(0, dk)]
+        b = idx[max(0, di):width + min(0, di), max(0, dj):width + min(0, dj),
+                max(0, dk):width + min(0, dk)]
+        src.append(a.ravel())
+        dst.append(b.ravel())
+    length = np.repeat(offset_lengths(offsets, pixel), [len(s) for s in src])
+    return np.concatenate(src), np.concatenate(dst), length
 
 
 class LocalDetour:
