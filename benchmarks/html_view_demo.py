@@ -53,8 +53,10 @@ def main() -> int:
     args = ap.parse_args()
 
     summary, t, traj, path = read_run(args.out_dir)
-    scene = load_scene(ROOT / summary["scene"] if not Path(summary["scene"]).is_absolute()
-                       else summary["scene"])
+    # A path relative to the checkout (data/curved.yaml), or a bundled scene's name.
+    named = Path(summary["scene"])
+    scene = load_scene(ROOT / named if not named.is_absolute() and (ROOT / named).exists()
+                       else named)
     world = World.from_scene(scene)
     page = args.out_dir / "view.html"
     t0 = time.perf_counter()

@@ -5,6 +5,10 @@ Importing the package also registers the Gymnasium environment ``microbot/GoalNa
 (which no longer reads entry points); registering imports nothing heavy.
 """
 
-from planner.train.registration import register_envs
+from microbot.quiet import install as _install_quiet
+
+_install_quiet()  # before anything below can compile a kernel
+
+from planner.train.registration import register_envs  # noqa: E402
 
 register_envs()

@@ -14,13 +14,9 @@ def scene_with_overrides(
     start: Optional[tuple] = None,
     target: Optional[tuple] = None,
 ) -> SceneSpec:
-    spec = load_scene(vessel)
-    changes = {}
-    if start is not None:
-        changes["start"] = tuple(start)
-    if target is not None:
-        changes["target"] = tuple(target)
-    return spec.with_overrides(**changes) if changes else spec
+    # Given to the reader, not replaced afterwards: a vessel without default endpoints (a
+    # closed mesh) loads when both are on the command line.
+    return load_scene(vessel, start=start, target=target)
 
 
 def refuse_moving_cells(spec: SceneSpec, command: str) -> None:

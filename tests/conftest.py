@@ -46,3 +46,14 @@ def rng() -> np.random.Generator:
 def scene(**blocks):
     """A SceneSpec from keyword blocks, e.g. scene(vessel={'kind': 'free'})."""
     return parse_scene(blocks)
+
+
+@pytest.fixture
+def cli():
+    """``cli("plan", "--vessel", ...)``: the Typer app run in-process (a click Result)."""
+    from typer.testing import CliRunner
+
+    from microbot.main import app
+
+    runner = CliRunner()
+    return lambda *args: runner.invoke(app, list(args))

@@ -51,7 +51,7 @@ def test_default_endpoints_follow_the_vessel():
 
 
 def test_kinds_are_one_enumeration():
-    assert VESSEL_KINDS == ("free", "straight", "curved", "network", "tree", "mesh") \
+    assert VESSEL_KINDS == ("free", "straight", "curved", "network", "tree", "mesh", "volume") \
         == tuple(VESSEL_KEYS)
     assert FLOW_KINDS == ("none", "uniform", "poiseuille")
     assert str(VesselKind.CURVED) == f"{VesselKind.CURVED}" == "curved" == VesselKind.CURVED
@@ -166,7 +166,7 @@ def test_network_keys_and_defaults():
     tree = parse_scene({"vessel": {"kind": "tree"}}).vessel
     assert (tree.generations, tree.root_radius, tree.root_length, tree.length_ratio,
             tree.angle, tree.seed) == (3, 25.0, 150.0, 0.8, 35.0, 0)
-    assert VESSEL_KEYS["network"] == ("nodes", "edges")
+    assert VESSEL_KEYS["network"] == ("nodes", "edges", "file", "scale")
     assert VESSEL_KEYS["mesh"] == ("file", "scale")
 
 
@@ -258,10 +258,12 @@ def test_mesh_file_is_relative_to_the_scene_and_round_trips(tmp_path):
     assert load_scene(again) == s
 
 
-def test_mesh_without_open_ends_needs_endpoints(tmp_path):
+def test_a_ball_has_no_default_endpoints(tmp_path):
+    # A closed mesh takes its defaults from its centreline graph; a ball's has fewer than two
+    # ends.
     trimesh = pytest.importorskip("trimesh")
     trimesh.creation.icosphere(radius=10).export(tmp_path / "ball.stl")
-    with pytest.raises(SceneError, match=r"^s\.yaml: start: .*open end"):
+    with pytest.raises(SceneError, match=r"^s\.yaml: start: .*centreline .*give start and target"):
         parse_scene({"vessel": {"kind": "mesh", "file": "ball.stl"}}, source="s.yaml",
                     base=tmp_path)
     s = parse_scene({"vessel": {"kind": "mesh", "file": "ball.stl"}, "start": [0, 0, 0],

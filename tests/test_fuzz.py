@@ -79,10 +79,60 @@ def write_cell_files(folder) -> None:
             trimesh.Trimesh(tube.vertices, tube.faces[keep]).export(folder / name)
         else:
             (folder / name).write_text(text)
+    write_image_files(folder)
 
 
-# Networks, trees and meshes (docs/method.md §2): node and edge lists near-valid or broken, tree
-# parameters in and out of range, mesh files good, open, empty, garbage or missing.
+# Volumes and centreline files (docs/method.md §2): good ones, and each way a reader can fail.
+CENTRELINE_FILES = {
+    "tree.swc": "1 0 0 0 0 8 -1\n2 0 0 0 30 8 1\n3 0 12 0 55 6 2\n4 0 -12 0 55 6 2\n",
+    "nan.swc": "1 0 0 0 0 8 -1\n2 0 0 0 30 nan 1\n",
+    "orphan.swc": "1 0 0 0 0 8 -1\n2 0 0 0 30 8 5\n",
+    "tube.tre": "ObjectType = Tube\nID = 0\nNPoints = 2\nPoints =\n0 0 0 8\n0 0 40 8\n",
+    "orphan.tre": "ObjectType = Tube\nID = 0\nNPoints = 2\nPoints =\n0 0 0 8\n0 0 40 8\n"
+                  "ObjectType = Tube\nID = 1\nParentID = 4\nNPoints = 2\nPoints =\n"
+                  "0 0 40 5\n20 0 60 5\n",
+    "short.tre": "ObjectType = Tube\nNPoints = 9\nPoints =\n0 0 0 8\n",
+    "broken.vtp": "<VTKFile type='PolyData'><PolyData><Piece",
+    "garbage.vtk": "# vtk DataFile Version 4.2\nx\nASCII\nDATASET POLYDATA\nPOINTS 2 flo",
+}
+
+
+def write_image_files(folder) -> None:
+    """Volume files, good and bad, and the centreline files."""
+    for name, text in CENTRELINE_FILES.items():
+        (folder / name).write_text(text)
+    x = np.arange(-9, 10)
+    X, Y, _ = np.meshgrid(x, x, np.arange(40), indexing="ij")
+    tube = (X ** 2 + Y ** 2 <= 64).astype(np.uint8)
+    np.save(folder / "tube.npy", tube)
+    np.save(folder / "flat.npy", tube[:, :, 0])
+    np.save(folder / "empty.npy", np.zeros_like(tube))
+    np.save(folder / "nan.npy", np.where(tube > 0, np.nan, 0.0))
+    (folder / "cut.npy").write_bytes((folder / "tube.npy").read_bytes()[:2000])
+    import io
+
+    import nibabel
+
+    buf = io.BytesIO()
+    image = nibabel.Nifti1Image(tube, np.eye(4))
+    image.to_file_map(nibabel.Nifti1Image.make_file_map({"image": buf, "header": buf}))
+    (folder / "tube.nii").write_bytes(buf.getvalue())
+    (folder / "cut.nii").write_bytes(buf.getvalue()[:4000])  # header promises more voxels
+    (folder / "corrupt.nii").write_bytes(b"\x01" * 348 + buf.getvalue()[348:1000])
+    huge = io.BytesIO()
+    np.lib.format.write_array_header_1_0(huge, {"descr": "|u1", "fortran_order": False,
+                                                "shape": (600, 600, 600)})
+    (folder / "huge.npy").write_bytes(huge.getvalue())
+
+
+IMAGE_FILES = ("tube.npy", "flat.npy", "empty.npy", "nan.npy", "cut.npy", "tube.nii", "cut.nii",
+               "corrupt.nii", "huge.npy", "missing.nii.gz")
+image_file = st.one_of(st.sampled_from(IMAGE_FILES + tuple(CENTRELINE_FILES)), junk)
+
+
+# Networks, trees, meshes and volumes (docs/method.md §2): node and edge lists near-valid or
+# broken, tree parameters in and out of range, mesh, volume and centreline files good, open,
+# empty, truncated, garbage or missing.
 node = st.one_of(st.tuples(st.floats(-50, 50), st.floats(-50, 50), st.floats(-50, 300),
                            st.floats(-2, 30)).map(list), junk)
 edge = st.one_of(st.tuples(st.integers(-1, 4), st.integers(-1, 4)).map(list),
@@ -95,7 +145,7 @@ MESH_FILES = {
 mesh_file = st.one_of(st.sampled_from(sorted(MESH_FILES) + ["missing.stl", "."]), junk)
 vessel = st.fixed_dictionaries(
     {"kind": st.one_of(st.sampled_from(["free", "straight", "curved", "network", "tree",
-                                        "mesh"]), junk)},
+                                        "mesh", "volume"]), junk)},
     optional={**{k: number for k in ("radius", "length", "k1", "k2", "r0", "r1", "r_avg",
                                      "radus", "width", "root_radius", "root_length",
                                      "length_ratio", "angle", "scale")},
@@ -103,7 +153,10 @@ vessel = st.fixed_dictionaries(
               "seed": st.one_of(st.integers(-2, 5), junk),
               "nodes": st.one_of(st.lists(node, max_size=5), junk),
               "edges": st.one_of(st.lists(edge, max_size=5), junk),
-              "file": mesh_file},
+              "file": st.one_of(mesh_file, image_file),
+              "label": number, "threshold": number, "smooth": number,
+              "spacing": st.one_of(st.lists(st.floats(-1, 3), min_size=3, max_size=3), junk),
+              "component": st.one_of(st.sampled_from(["largest", "all", 1, 2]), junk)},
 )
 scene_dict = st.fixed_dictionaries(
     {"vessel": st.one_of(vessel, junk)},
@@ -170,6 +223,15 @@ small_vessel = st.one_of(
         "root_length": st.floats(10, 40), "seed": st.integers(0, 3)}),
     st.fixed_dictionaries({"kind": st.just("mesh"),
                            "file": mostly(st.just("open.stl"), mesh_file)},
+                          optional={"scale": mostly(st.floats(0.5, 1.5), st.floats(-1, 0.5))}),
+    st.fixed_dictionaries({"kind": st.just("volume"),
+                           "file": mostly(st.sampled_from(["tube.npy", "tube.nii"]), image_file),
+                           "spacing": mostly(st.just([1, 1, 1]), junk)},
+                          optional={"smooth": mostly(st.floats(0, 1.5), junk),
+                                    "threshold": st.floats(-1, 2)}),
+    st.fixed_dictionaries({"kind": st.just("network"),
+                           "file": mostly(st.sampled_from(["tree.swc", "tube.tre"]),
+                                          image_file)},
                           optional={"scale": mostly(st.floats(0.5, 1.5), st.floats(-1, 0.5))}),
 )
 small_cell = st.fixed_dictionaries({

@@ -96,6 +96,42 @@ def test_cylinder_field_matches_straight_vessel(fields, name):
     assert np.mean(feasible != (got >= 1.0)) < 0.01
 
 
+@pytest.mark.parametrize("name", ["open", "closed"])
+def test_a_two_level_field_keeps_the_bound(fields, name):
+    # A coarse grid of 2 a refined by fine blocks of 0.3 a near the wall: the field of an
+    # organ-sized surface, whose one grid would not fit.
+    vm, one = fields[name]
+    two = cf.refine(build_clearance_field(vm, 2.0), vm)
+    assert two.two_level and two.fine_values.shape[1:] == (8, 8, 8)
+    points = near_surface_points(10_000, seed=1)
+    exact = straight_clearance(points)
+    got = two.at(points)
+    near = exact <= 1.5  # the bound is for the 1 a decision; farther, the coarse grid's value
+    assert np.abs(got - exact)[near].max() <= BOUND
+    assert (got[~near] >= 1.1).all()  # pushed out to the band at least: feasible stays so
+    assert not ((exact < 1.0) & (got >= 1.0 + 1e-3)).any()
+    # Deep inside, off the kept blocks: the coarse value, never below the reach.
+    deep = np.array([[0.0, 0.0, 30.0], [3.0, 2.0, 20.0]])
+    assert (two.at(deep) >= cf.FINE_REACH).all()
+    assert two.at(np.array([[30.0, 0.0, 30.0]]))[0] < 0  # outside, off the blocks
+
+
+def test_a_big_surface_gets_a_two_level_field_and_caches_it(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    monkeypatch.setattr(cf, "MAX_NODES", 20_000)  # so the small cylinder counts as big
+    monkeypatch.setattr(cf, "COARSE_NODES", 4_000)
+    vm = read_vessel_mesh(write(cylinder(True, sections=64), tmp_path / "big.stl"))
+    built = load_or_build(vm)
+    assert built.two_level and built.spacing > 1.0
+    name = cf.cache_name(vm, built.spacing, True)
+    assert (tmp_path / ".microbot-cache" / name).is_file() and name.endswith("-fine.npz")
+    again = load_or_build(vm)
+    np.testing.assert_array_equal(again.fine_values, built.fine_values)
+    np.testing.assert_array_equal(again.fine_index, built.fine_index)
+    points = near_surface_points(2_000, seed=2)
+    np.testing.assert_array_equal(again.at(points), built.at(points))
+
+
 def test_cylinder_far_values_are_close_upper_bounds(fields):
     _, field = fields["open"]
     rng = np.random.default_rng(1)
@@ -232,8 +268,8 @@ def test_field_cache_round_trip_and_corrupt_file(tmp_path, monkeypatch):
             cached.write_bytes(bad)
         field = load_or_build(vm, 0.5)
         np.testing.assert_array_equal(field.values, built.values)
-        assert cf._read_cached(cached, cf._meta(vm, 0.5, field.band), built.values.shape) \
-            is not None  # rewritten valid
+        assert cf._read_cached(cached, cf._meta(vm, 0.5, field.band, 0.0), built.values.shape,
+                               False) is not None  # rewritten valid
 
 
 def test_field_cache_falls_back_to_user_folder(tmp_path, monkeypatch):

@@ -131,7 +131,7 @@ def test_a_broken_mesh_exits_2_with_one_line(tmp_path, content, message):
     assert len(res.stderr.strip().splitlines()) == 1 and message in res.stderr
 
 
-def test_a_mesh_with_one_open_end_needs_its_endpoints(tmp_path):
+def test_a_mesh_with_one_open_end_takes_its_centreline_ends(tmp_path):
     import trimesh
 
     box = trimesh.creation.box(extents=(20, 20, 60))
@@ -140,10 +140,12 @@ def test_a_mesh_with_one_open_end_needs_its_endpoints(tmp_path):
     trimesh.Trimesh(box.vertices, box.faces[keep], process=False).export(tmp_path / "open.stl")
     (tmp_path / "scene.yaml").write_text("vessel: {kind: mesh, file: open.stl}\n")
     res = runner.invoke(app, ["scene", "--vessel", str(tmp_path / "scene.yaml"), "--json"])
-    assert res.exit_code == 2 and res.stdout == ""
-    assert "give start and target" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)  # the box's skeleton runs along its long axis, z
+    assert abs(out["target"][2] - out["start"][2]) > 30
     (tmp_path / "scene.yaml").write_text("vessel: {kind: mesh, file: open.stl}\n"
                                          "start: [0, 0, -20]\ntarget: [0, 0, 20]\n")
     res = runner.invoke(app, ["scene", "--vessel", str(tmp_path / "scene.yaml"), "--json"])
     assert res.exit_code == 0, res.output
-    assert json.loads(res.stdout)["kind"] == "mesh"
+    out = json.loads(res.stdout)
+    assert out["kind"] == "mesh" and out["start"] == [0.0, 0.0, -20.0]

@@ -84,6 +84,7 @@ def plan(
     # No wall-clock times here: the same scene, seed and options give the same JSON.
     plan_facts = {k: v for k, v in result.plan.summary().items() if not k.endswith("seconds")}
     summary = {**result.summary(), "seed": seed, "scene": str(vessel),
+               "vessel_description": spec.vessel.describe(),
                "start": list(spec.start), "target": list(spec.target), "plan": plan_facts}
     outputs = {}
     if out_dir is not None:
@@ -98,6 +99,7 @@ def _render(r: dict) -> None:
     from rich.table import Table
 
     t = Table(title=f"microbot plan ({r['controller']} controller)", show_header=False)
+    t.add_row("vessel", r["vessel_description"])
     t.add_row("reached", "yes" if r["reached"] else "no")
     t.add_row("steps / time", f"{r['steps']} / {r['time']:.3g} τ")
     t.add_row("final distance", f"{r['final_distance']:.3g} a")

@@ -35,6 +35,7 @@ def scene(
     world = build_world(spec, as_json)
     result = {
         "kind": spec.vessel.kind,
+        "vessel_description": spec.vessel.describe(),
         "vessel_volume": world.vessel.volume if not world.vessel.is_free else None,
         "volume_fraction": world.volume_fraction,
         "rbc_count": len(world.cells),
@@ -61,7 +62,7 @@ def _render(r: dict) -> None:
     from rich.table import Table
 
     t = Table(title="scene", show_header=False)
-    t.add_row("vessel", ", ".join(f"{k} {v}" for k, v in r["vessel"].items()))
+    t.add_row("vessel", r["vessel_description"])
     t.add_row("vessel volume", "unbounded" if r["vessel_volume"] is None
               else f"{r['vessel_volume']:.4g} a³")
     t.add_row("cells", f"{r['rbc_count']}  (volume fraction {100 * r['volume_fraction']:.2f} %)")

@@ -134,7 +134,7 @@ def shortest_path(
     with progress(as_json) as bar:
         bar.add_task("Dijkstra and smoothing", total=None)
         plan = planner.plan(spec.start, spec.target, guide=False)
-    result = plan.summary()
+    result = {**plan.summary(), "vessel_description": spec.vessel.describe()}
 
     def write(folder: Path) -> dict:
         import json
@@ -164,6 +164,7 @@ def _render(r: dict) -> None:
     from rich.table import Table
 
     t = Table(title="shortest path", show_header=False)
+    t.add_row("vessel", r["vessel_description"])
     t.add_row("start → target", f"{_vec(r['start'])} → {_vec(r['target'])}  (straight line "
               f"{r['straight_line']:.4g} a)")
     t.add_row("length (smoothed)", f"{r['length']:.6g} a")

@@ -161,7 +161,7 @@ def read_vessel_mesh(path, scale: float = 1.0) -> VesselMesh:
         vertices, faces = _load_triangles(p)
     if not np.isfinite(vertices).all():
         raise _fail(p, "has vertices that are not finite numbers")
-    result = _close_surface(p, vertices * scale, faces, hashlib.sha256(data).hexdigest(), scale)
+    result = close_surface(p, vertices * scale, faces, hashlib.sha256(data).hexdigest(), scale)
     _CACHE[key] = result
     while len(_CACHE) > CACHE_SIZE:
         _CACHE.popitem(last=False)
@@ -206,7 +206,23 @@ def _load_triangles(p: Path) -> tuple[np.ndarray, np.ndarray]:
     return vertices, faces
 
 
-def _close_surface(p: Path, vertices, faces, sha: str, scale: float) -> VesselMesh:
+def close_surface(p: Path, vertices, faces, sha: str, scale: float) -> VesselMesh:
+    """Steps 2-5 of the module docstring on triangles already scaled to a: merge, clean, wind,
+    cap and orient.
+
+    Parameters
+    ----------
+    p : pathlib.Path
+        The file the triangles came from (named in errors, and where the field is cached).
+    vertices : np.ndarray, shape (V, 3) float64
+        Vertices, a.
+    faces : np.ndarray, shape (F, 3) int64
+        Triangles as vertex indices.
+    sha : str
+        The content hash that keys the clearance field's cache.
+    scale : float
+        The factor the file's coordinates were multiplied by (recorded, not applied).
+    """
     if faces.min() < 0 or faces.max() >= vertices.shape[0]:
         raise _fail(p, "has faces that name vertices it does not have")
     V, F = _merge_vertices(vertices, faces)

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import re
 import typing
 from dataclasses import replace
@@ -26,13 +25,10 @@ from pydantic import BaseModel, ConfigDict, ValidationError, create_model
 from pydantic.functional_validators import BeforeValidator
 from typing_extensions import Annotated
 
-from planner.config.mesh_file import read_vessel_mesh
-from planner.config.network_graph import check_network, parse_edges, parse_nodes
-from planner.config.specs import (FLOW_KINDS, MOTION_KINDS, ROBOT_RADIUS, VESSEL_KEYS,
-                                  VESSEL_KINDS, CellSpec, FlowKind, FlowSpec, MotionKind,
-                                  MotionSpec, RbcSpec, RobotSpec, SceneSpec, VesselKind,
-                                  VesselSpec)
-from planner.config.tree import MAX_GENERATIONS, MURRAY_RATIO, tree_network
+from planner.config.specs import (FLOW_KINDS, MOTION_KINDS, SURFACE_KINDS, VESSEL_KINDS,
+                                  CellSpec, FlowKind, FlowSpec, MotionKind, MotionSpec, RbcSpec,
+                                  RobotSpec, SceneSpec, VesselKind, VesselSpec)
+from planner.config.vessel_block import positive, resolve_vessel
 from planner.errors import SceneError
 from planner.util.resources import bundled_scene_names, resolve_scene_path
 from planner.util.textfile import read_json, read_text
@@ -90,6 +86,15 @@ def _list(value: Any) -> Any:
     return value
 
 
+def _component(value: Any) -> str:
+    if isinstance(value, str) and value in ("largest", "all"):
+        return value
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"expected largest, all or a rank 1, 2, ... (1 = the largest part), "
+                         f"got {value!r}")
+    return str(value)
+
+
 def _pair(value: Any) -> Any:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise ValueError(f"expected [min, max], got {value!r}")
@@ -112,11 +117,6 @@ _STRICT_TYPES: dict[Any, Any] = {
     tuple[float, float, float]: Vector3,
     tuple[float, float]: Pair,
 }
-
-
-def _positive(name: str, value: Optional[float]) -> None:
-    if value is not None and value <= 0:
-        raise SceneError(f"{name}: must be > 0 (got {value:g})")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -160,6 +160,11 @@ _VesselBlock = _yaml_block(
     nodes=AnyList,
     edges=AnyList,
     file=Text,
+    label=Real,
+    threshold=Real,
+    spacing=Vector3,
+    component=Annotated[Any, BeforeValidator(_component)],
+    smooth=Real,
 )
 _CellBlock = _yaml_block(CellSpec)
 _MotionBlock = _yaml_block(MotionSpec, kind=Literal[MOTION_KINDS])
@@ -181,120 +186,6 @@ class _SceneFile(_Block):
     robot: Optional[_RobotBlock] = None  # type: ignore[valid-type]
     start: Optional[Vector3] = None
     target: Optional[Vector3] = None
-
-
-def _resolve_vessel(block: Any, base: Optional[Path] = None) -> VesselSpec:
-    allowed = VESSEL_KEYS[block.kind]
-    given = {k: v for k, v in block.model_dump().items() if k != "kind" and v is not None}
-    for key in given:
-        if key not in allowed:
-            keys = ", ".join(("kind",) + allowed)
-            raise SceneError(
-                f"vessel.{key}: not a key of a {block.kind} vessel (its keys: {keys})"
-            )
-    if block.kind == VesselKind.NETWORK:
-        return _resolve_network(given)
-    if block.kind == VesselKind.TREE:
-        return _resolve_tree(VesselSpec(kind=block.kind, **given))
-    if block.kind == VesselKind.MESH:
-        return _resolve_mesh(given, base)
-    spec = VesselSpec(kind=block.kind, **given)  # the keys not given keep their defaults
-    clearance = ROBOT_RADIUS
-    if block.kind == VesselKind.STRAIGHT:
-        _positive("vessel.radius", spec.radius)
-        if spec.radius <= clearance:
-            raise SceneError(
-                f"vessel.radius: must exceed the robot's {clearance:g} a clearance "
-                f"(got {spec.radius:g})"
-            )
-    if block.kind in (VesselKind.STRAIGHT, VesselKind.CURVED):
-        _positive("vessel.length", spec.length)
-        if spec.length <= 2 * clearance:
-            raise SceneError(
-                f"vessel.length: must exceed {2 * clearance:g} a (got {spec.length:g})"
-            )
-    if block.kind == VesselKind.CURVED:
-        _positive("vessel.r_avg", spec.r_avg)
-        for key in ("k1", "k2", "r0", "r1"):
-            if getattr(spec, key) < 0:
-                raise SceneError(f"vessel.{key}: must be >= 0 (got {getattr(spec, key):g})")
-        if spec.r_avg - spec.r0 <= clearance:
-            raise SceneError(
-                f"vessel.r0: the section radius r0 cos(k2 z) + r_avg can fall to "
-                f"{spec.r_avg - spec.r0:g}, inside the robot's {clearance:g} a clearance; "
-                f"keep r0 < r_avg - {clearance:g} (r_avg is {spec.r_avg:g})"
-            )
-    return spec
-
-
-def _resolve_network(given: dict) -> VesselSpec:
-    for key, example in (("nodes", "[[x, y, z, radius], ...]"), ("edges", "[[i, j], ...]")):
-        if key not in given:
-            raise SceneError(f"vessel.{key}: a network vessel needs {key}: {example}")
-    nodes = parse_nodes(given["nodes"])
-    edges = parse_edges(given["edges"], nodes)
-    check_network(nodes, edges)
-    return VesselSpec(kind=VesselKind.NETWORK.value, nodes=nodes, edges=edges)
-
-
-def _resolve_tree(spec: VesselSpec) -> VesselSpec:
-    clearance = ROBOT_RADIUS
-    g = spec.generations
-    if not 0 <= g <= MAX_GENERATIONS:
-        raise SceneError(f"vessel.generations: must lie in 0..{MAX_GENERATIONS} (got {g})")
-    _positive("vessel.root_radius", spec.root_radius)
-    leaf = spec.root_radius * MURRAY_RATIO**g
-    if leaf <= clearance:
-        raise SceneError(
-            f"vessel.root_radius: the leaves' radius root_radius / 2^(generations/3) = {leaf:g} "
-            f"must exceed the robot's {clearance:g} a clearance"
-        )
-    _positive("vessel.root_length", spec.root_length)
-    if spec.root_length <= 2 * clearance:
-        raise SceneError(
-            f"vessel.root_length: must exceed {2 * clearance:g} a (got {spec.root_length:g})"
-        )
-    if not 0 < spec.length_ratio <= 2:
-        raise SceneError(f"vessel.length_ratio: must lie in (0, 2] (got {spec.length_ratio:g})")
-    if not 0 < spec.angle < 90:
-        raise SceneError(f"vessel.angle: must lie strictly between 0 and 90 degrees "
-                         f"(got {spec.angle:g})")
-    if spec.seed < 0:
-        raise SceneError(f"vessel.seed: must be >= 0 (got {spec.seed})")
-    for level in range(1, g + 1):
-        child = spec.root_length * spec.length_ratio**level
-        parent_radius = spec.root_radius * MURRAY_RATIO ** (level - 1)
-        if child <= parent_radius + clearance:
-            raise SceneError(
-                f"vessel.length_ratio: generation {level}'s segments ({child:g} a long) end "
-                f"inside their parent's junction sphere (radius {parent_radius:g} a); raise "
-                "length_ratio or root_length"
-            )
-    nodes, edges = tree_network(spec)
-    try:
-        check_network(nodes, edges, key="tree")
-    except SceneError as exc:  # a tree too large to index; say which keys made it
-        raise SceneError(f"vessel.generations: the tree these keys grow is not a valid vessel "
-                         f"({str(exc).partition(': ')[2]})") from None
-    return spec
-
-
-def _resolve_mesh(given: dict, base: Optional[Path]) -> VesselSpec:
-    if "file" not in given:
-        raise SceneError("vessel.file: a mesh vessel needs file: NAME (a surface mesh, relative "
-                         "to the scene file)")
-    scale = given.get("scale", VesselSpec.scale)
-    _positive("vessel.scale", scale)
-    path = Path(given["file"])
-    try:
-        path = path.expanduser()
-    except RuntimeError:  # "~user" for no such user, or no home folder: the name as written
-        pass
-    if not path.is_absolute() and base is not None:
-        path = base / path
-    path = Path(os.path.abspath(path))
-    read_vessel_mesh(path, scale)  # validates (SceneError "vessel.file: ..."); cached
-    return VesselSpec(kind=VesselKind.MESH.value, file=str(path), scale=float(scale))
 
 
 def _resolve_rbc(block: Any, vessel: VesselSpec, base: Optional[Path] = None) -> RbcSpec:
@@ -419,9 +310,10 @@ def _resolve_flow(block: Any, vessel: VesselSpec) -> FlowSpec:
     if block.kind == FlowKind.POISEUILLE:
         if vessel.kind == VesselKind.FREE:
             raise SceneError("flow.kind: a poiseuille flow needs a vessel; free space has none")
-        if vessel.kind == VesselKind.MESH:
-            raise SceneError("flow.kind: a poiseuille flow needs a vessel axis, and a mesh "
-                             "vessel has none; use a uniform flow (or a network vessel)")
+        if vessel.kind in SURFACE_KINDS:
+            raise SceneError(f"flow.kind: a poiseuille flow needs a vessel axis, and a "
+                             f"{vessel.kind} vessel has none; use a uniform flow (or a network "
+                             "vessel)")
         if block.max_speed is None:
             raise SceneError("flow.max_speed: a poiseuille flow needs max_speed (a/τ)")
         return FlowSpec(block.kind, max_speed=block.max_speed)
@@ -435,7 +327,7 @@ def _resolve_robot(block: Any) -> RobotSpec:
     if spec.v_sp < 0:
         raise SceneError(f"robot.v_sp: must be >= 0 (got {spec.v_sp:g})")
     for key in ("r_vw", "control_dt"):
-        _positive(f"robot.{key}", getattr(spec, key))
+        positive(f"robot.{key}", getattr(spec, key))
     if spec.substeps <= 0:
         raise SceneError(f"robot.substeps: must be a whole number > 0 (got {spec.substeps})")
     for key in ("d_t", "d_r"):
@@ -468,7 +360,8 @@ def _describe(error: dict, prefix: str = "") -> str:
     return f"{loc}: {message}"
 
 
-def parse_scene(data: Any, source: str = "scene", base: Optional[str | Path] = None) -> SceneSpec:
+def parse_scene(data: Any, source: str = "scene", base: Optional[str | Path] = None,
+                start: Optional[tuple] = None, target: Optional[tuple] = None) -> SceneSpec:
     """Validate a scene dict (as loaded from YAML) and fill in every default.
 
     Parameters
@@ -480,6 +373,10 @@ def parse_scene(data: Any, source: str = "scene", base: Optional[str | Path] = N
     base : str or Path, optional
         Folder that a relative ``rbc.file`` or ``vessel.file`` is read from (the scene file's;
         default the working folder).
+    start, target : tuple of 3 floats, optional
+        Endpoints that win over the file's (a command's ``--start`` and ``--target``): given
+        here, no default is looked up for them, so a vessel without default endpoints (a
+        closed mesh whose centreline has fewer than two ends) still loads.
 
     Raises
     ------
@@ -495,7 +392,7 @@ def parse_scene(data: Any, source: str = "scene", base: Optional[str | Path] = N
         raise SceneError(f"{source}: {_describe(first)}") from None
     folder = None if base is None else Path(base)
     try:
-        vessel = _resolve_vessel(raw.vessel, folder)
+        vessel = resolve_vessel(raw.vessel, folder)
         rbc = _resolve_rbc(raw.rbc, vessel, folder)
         flow = _resolve_flow(raw.flow, vessel)
         _check_motion(rbc.motion, flow)
@@ -506,18 +403,25 @@ def parse_scene(data: Any, source: str = "scene", base: Optional[str | Path] = N
             rbc=rbc,
             flow=flow,
             robot=robot,
-            start=None if raw.start is None else tuple(raw.start),  # type: ignore[arg-type]
-            target=None if raw.target is None else tuple(raw.target),  # type: ignore[arg-type]
+            start=_endpoint(start, raw.start),
+            target=_endpoint(target, raw.target),
         )
     except SceneError as exc:
         raise SceneError(f"{source}: {exc}") from None
 
 
-def load_scene(path: str | Path) -> SceneSpec:
+def _endpoint(given: Optional[tuple], written: Optional[tuple]) -> Optional[tuple]:
+    chosen = given if given is not None else written
+    return None if chosen is None else tuple(float(v) for v in chosen)  # type: ignore
+
+
+def load_scene(path: str | Path, start: Optional[tuple] = None,
+               target: Optional[tuple] = None) -> SceneSpec:
     """Read and validate a scene YAML file (docs/method.md §9).
 
     ``path`` may also name a bundled scene (``curved``, ``curved.yaml``, ``train-r50-f10``, …):
-    a path that exists wins, then the bundled scene of that name.
+    a path that exists wins, then the bundled scene of that name. ``start`` and ``target``
+    win over the file's (:func:`parse_scene`).
     """
     path = resolve_scene_path(path) or Path(path)
     if not path.exists():
@@ -533,4 +437,4 @@ def load_scene(path: str | Path) -> SceneSpec:
         raise SceneError(f"{path}: not valid YAML{where}: {problem}") from None
     if data is None:
         raise SceneError(f"{path}: the file is empty; a scene needs at least a 'vessel' block")
-    return parse_scene(data, source=str(path), base=path.parent)
+    return parse_scene(data, source=str(path), base=path.parent, start=start, target=target)

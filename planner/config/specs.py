@@ -11,13 +11,14 @@ import functools
 import math
 from dataclasses import dataclass, field, replace
 from enum import Enum
+from pathlib import Path
 from typing import Any, Optional
 
 import numpy as np
 
 from planner.config.network_graph import INSIDE_EXCESS, NetworkArrays, network_arrays
+from planner.config.surface import END_INSET
 from planner.config.tree import tree_network
-from planner.errors import SceneError
 
 # ---------------------------------------------------------------------------------------------
 # The one list of each kind.
@@ -39,6 +40,7 @@ class VesselKind(_Kind):
     NETWORK = "network"
     TREE = "tree"
     MESH = "mesh"
+    VOLUME = "volume"
 
 
 class FlowKind(_Kind):
@@ -78,17 +80,21 @@ VESSEL_KEYS: dict[str, tuple[str, ...]] = {
     VesselKind.FREE: (),
     VesselKind.STRAIGHT: ("radius", "length"),
     VesselKind.CURVED: ("length", "k1", "k2", "r0", "r1", "r_avg"),
-    VesselKind.NETWORK: ("nodes", "edges"),
+    VesselKind.NETWORK: ("nodes", "edges", "file", "scale"),
     VesselKind.TREE: ("generations", "root_radius", "root_length", "length_ratio", "angle",
                       "seed"),
     VesselKind.MESH: ("file", "scale"),
+    VesselKind.VOLUME: ("file", "scale", "label", "threshold", "spacing", "component", "smooth"),
 }
 
 #: The kinds whose lumen is a network of round cones (a tree is expanded to one).
 NETWORK_KINDS: tuple[str, ...] = (VesselKind.NETWORK, VesselKind.TREE)
+#: The kinds whose lumen is a closed triangle surface tested through a clearance field (a
+#: volume's surface is the iso-surface of its mask, :mod:`planner.config.volume_file`).
+SURFACE_KINDS: tuple[str, ...] = (VesselKind.MESH, VesselKind.VOLUME)
 #: How far inside a mesh's capped end the default endpoints sit, a: the robot's 1 a plus the
 #: clearance field's documented error bound (0.1 a) with room to spare.
-MESH_END_INSET = ROBOT_RADIUS + 0.25
+MESH_END_INSET = END_INSET
 
 
 @dataclass(frozen=True)
@@ -98,8 +104,12 @@ class VesselSpec:
     ``kind`` is one of :data:`VESSEL_KINDS`. A network's ``nodes`` are ``(x, y, z, radius)``
     and its ``edges`` ``(i, j)`` or ``(i, j, r_i, r_j)`` (node indices, then the edge's own end
     radii); a tree's fields are those of :mod:`planner.config.tree` (``angle`` in degrees); a
-    mesh's ``file`` is an absolute path once the scene is read and ``scale`` is a per file
-    unit.
+    mesh's, a volume's or a centreline network's ``file`` is an absolute path once the scene is
+    read and ``scale`` is a per file unit (a network read from a file also holds the nodes and
+    edges read). A volume's ``label`` or ``threshold`` picks the lumen voxels, ``spacing``
+    (header units) overrides the voxel size, ``component`` is ``largest``, ``all`` or the rank
+    (1 = largest) of the 26-connected part kept, ``smooth`` a Gaussian σ in voxels
+    (:mod:`planner.config.volume_file`).
     """
 
     kind: str
@@ -120,6 +130,11 @@ class VesselSpec:
     seed: int = 0
     file: Optional[str] = None
     scale: float = 1.0
+    label: Optional[float] = None
+    threshold: Optional[float] = None
+    spacing: Optional[tuple[float, float, float]] = None
+    component: str = "largest"
+    smooth: float = 0.0
 
     def __post_init__(self) -> None:
         # Lists given in code become the tuples a scene file gives (hashable, comparable).
@@ -137,12 +152,39 @@ class VesselSpec:
         out: dict[str, Any] = {"kind": self.kind}
         for key in VESSEL_KEYS[self.kind]:
             value = getattr(self, key)
-            if key == "nodes":
+            if self.kind == VesselKind.NETWORK and (key in ("nodes", "edges")) == \
+                    (self.file is not None):
+                continue  # a network is written as its file or as its lists, not both
+            if value is None:
+                continue  # an optional key not given (a volume's label, threshold, spacing)
+            if key == "spacing":
+                value = list(value)
+            elif key == "nodes":
                 value = [list(n) for n in value]
             elif key == "edges":  # indices as ints, radii as floats
                 value = [[int(e[0]), int(e[1])] + [float(r) for r in e[2:]] for e in value]
             out[key] = value
         return out
+
+    def describe(self) -> str:
+        """The vessel in a few words, for every picture and table: its kind and size
+        (``straight, R 50, L 500``; ``volume vessel.nii.gz``; ``tree of 3 generations, 15
+        segments``). Lengths in a."""
+        name = Path(self.file).name if self.file else ""
+        if self.kind == VesselKind.FREE:
+            return "free space"
+        if self.kind == VesselKind.STRAIGHT:
+            return f"straight, R {self.radius:g}, L {self.length:g}"
+        if self.kind == VesselKind.CURVED:
+            return (f"curved, r1 {self.r1:g}, R {self.r_avg:g} ± {self.r0:g}, "
+                    f"L {self.length:g}")
+        if self.kind == VesselKind.TREE:
+            return (f"tree of {self.generations} generations, {2 ** (self.generations + 1) - 1} "
+                    f"segments, root R {self.root_radius:g}")
+        if self.kind == VesselKind.NETWORK:
+            segments = f"{len(self.edges or ())} segment{'s' if len(self.edges or ()) != 1 else ''}"
+            return f"network {name}, {segments}" if name else f"network of {segments}"
+        return f"{self.kind} {name}"
 
     def network_arrays(self) -> NetworkArrays:
         """The network of a network or tree vessel (a tree expanded by
@@ -304,15 +346,18 @@ def default_endpoints(vessel: VesselSpec) -> tuple[tuple[float, ...], tuple[floa
 
     Networks and trees: 1 a (plus 1e-9 of it) inside the first and second open ends in node
     order (a tree's root and first leaf). Meshes: :data:`MESH_END_INSET` inside the first two
-    capped ends, along their inward normals.
+    capped ends, along their inward normals. A volume whose lumen leaves the image: the same
+    inset inside the two capped ends farthest apart along the lumen, the start at the wider
+    (a trunk). A closed mesh (fewer than two capped ends) or volume: the two ends of its
+    centreline graph farthest apart along it (:mod:`planner.config.centreline_graph`).
     """
     if vessel.kind == VesselKind.FREE:
         return (0.0, 0.0, 0.0), (30.0, 30.0, 30.0)
     if vessel.kind in NETWORK_KINDS:
         arrays = vessel.network_arrays()
         return arrays.inside_point(0), arrays.inside_point(1)
-    if vessel.kind == VesselKind.MESH:
-        return _mesh_endpoints(vessel)
+    if vessel.kind in SURFACE_KINDS:
+        return _surface_endpoints(vessel)
     z0, z1 = ROBOT_RADIUS, vessel.length - ROBOT_RADIUS
     if vessel.kind == VesselKind.STRAIGHT:
         return (0.0, 0.0, z0), (0.0, 0.0, z1)
@@ -322,20 +367,20 @@ def default_endpoints(vessel: VesselSpec) -> tuple[tuple[float, ...], tuple[floa
     )
 
 
-def _mesh_endpoints(vessel: VesselSpec) -> tuple[tuple[float, ...], tuple[float, ...]]:
-    from planner.config.mesh_file import read_vessel_mesh
+def _surface_endpoints(vessel: VesselSpec) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    from planner.config.centreline_graph import surface_centreline
+    from planner.config.surface import vessel_surface
 
-    if vessel.file is None:
-        raise SceneError("vessel.file: a mesh vessel needs a file")
-    ends = read_vessel_mesh(vessel.file, vessel.scale).ends
+    ends = vessel_surface(vessel).ends
     if len(ends) < 2:
-        raise SceneError(
-            f"start: the mesh {vessel.file} has {len(ends)} open end(s) (capped boundary "
-            "loops); give start and target, or use a mesh with two open ends"
-        )
+        return surface_centreline(vessel).default_endpoints()
+    pair = (0, 1)
+    if vessel.kind == VesselKind.VOLUME:  # a mesh's file order is the user's; a mask has none
+        a, b = surface_centreline(vessel).farthest_pair(np.stack([e.center for e in ends]))
+        pair = (a, b) if ends[a].radius >= ends[b].radius else (b, a)  # start at the wider
     points = []
-    for centre, normal, _ in ends[:2]:
-        p = np.asarray(centre, dtype=float) + MESH_END_INSET * (1.0 + INSIDE_EXCESS) * \
-            np.asarray(normal, dtype=float)
+    for k in pair:
+        p = np.asarray(ends[k].center, dtype=float) + MESH_END_INSET * (1.0 + INSIDE_EXCESS) * \
+            np.asarray(ends[k].normal, dtype=float)
         points.append((float(p[0]), float(p[1]), float(p[2])))
     return points[0], points[1]

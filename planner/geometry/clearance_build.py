@@ -28,6 +28,11 @@ import numpy as np
 from numba import njit, prange
 
 
+#: Nodes along each side of a block of a fine field (:mod:`.clearance_fine`), a power of 2.
+BLOCK_SHIFT = 3
+BLOCK = 1 << BLOCK_SHIFT
+BLOCK_MASK = BLOCK - 1
+
 #: Nearest features of a triangle abc (:func:`point_triangle_feature`): its interior, a
 #: vertex, or an edge (ab, bc, ca: the face's edge slots 0, 1, 2).
 FEATURE_FACE, FEATURE_A, FEATURE_B, FEATURE_C, FEATURE_AB, FEATURE_BC, FEATURE_CA = range(7)
@@ -251,8 +256,25 @@ def parity_inside(V: np.ndarray, F: np.ndarray, lo: np.ndarray, h: float, dims) 
     return inside, n_odd
 
 
+@njit(cache=True, inline="always")
+def _slot(block_index, base, iu, iv, iw, u_ax, v_ax, m, stride_m):
+    """Where node (iu, iv, iw) (axes u_ax, v_ax, m) is stored: ``base + iw * stride_m`` on a
+    dense grid (``block_index`` empty), else its place in the blocks of
+    :data:`BLOCK` ³ nodes (``block_index[bi, bj, bk]`` the block, −1 when not kept: −1)."""
+    if block_index.shape[0] == 0:
+        return base + iw * stride_m
+    i = iu if u_ax == 0 else (iw if m == 0 else iv)
+    j = iu if u_ax == 1 else (iw if m == 1 else iv)
+    k = iv if v_ax == 2 else (iw if m == 2 else iu)
+    b = block_index[i >> BLOCK_SHIFT, j >> BLOCK_SHIFT, k >> BLOCK_SHIFT]
+    if b < 0:
+        return -1
+    return (((b << BLOCK_SHIFT) + (i & BLOCK_MASK)) << (2 * BLOCK_SHIFT)) + \
+        ((j & BLOCK_MASK) << BLOCK_SHIFT) + (k & BLOCK_MASK)
+
+
 @njit(cache=True, parallel=True)
-def _scatter(V, F, lo, h, nx, ny, nz, band, n_chunks, d2g, trig):
+def _scatter(V, F, lo, h, nx, ny, nz, band, n_chunks, d2g, trig, block_index):
     strides = (ny * nz, nz, 1)
     dims = (nx, ny, nz)
     for chunk in prange(n_chunks):
@@ -328,7 +350,9 @@ def _scatter(V, F, lo, h, nx, ny, nz, band, n_chunks, d2g, trig):
                         w0, w1 = max(w0, k0), min(w1, k1)
                     base = iu * strides[u_ax] + iv * strides[v_ax]
                     for iw in range(w0, w1 + 1):
-                        flat = base + iw * strides[m]
+                        flat = _slot(block_index, base, iu, iv, iw, u_ax, v_ax, m, strides[m])
+                        if flat < 0:
+                            continue
                         xw = lo[m] + iw * h
                         best = d2g[flat]
                         # The distance to the plane bounds the distance to the triangle.
@@ -348,21 +372,30 @@ def _scatter(V, F, lo, h, nx, ny, nz, band, n_chunks, d2g, trig):
 
 
 def band_distances(V: np.ndarray, F: np.ndarray, lo: np.ndarray, h: float, dims,
-                   band: float) -> tuple:
+                   band: float, block_index=None) -> tuple:
     """Exact squared distance to the surface and nearest triangle at nodes near the surface.
 
     Every node within ``band`` (a) of the surface gets its exact squared distance (a²) and the
     index of a nearest triangle; some farther nodes get an upper bound, the rest ``inf``/−1.
+    With ``block_index`` (nbx, nby, nbz) int32, only the nodes of the blocks it keeps
+    (:data:`BLOCK` ³ nodes each, block ``b`` stored at ``b * BLOCK³``) are computed and
+    stored.
 
     Returns
     -------
-    d2 : np.ndarray, shape (nx * ny * nz,) float32
-    tri : np.ndarray, shape (nx * ny * nz,) int32
+    d2 : np.ndarray, shape (nx * ny * nz,) or (K * BLOCK³,) float32
+    tri : np.ndarray, same shape, int32
     """
     nx, ny, nz = (int(d) for d in dims)
-    d2 = np.full(nx * ny * nz, np.inf, dtype=np.float32)
-    tri = np.full(nx * ny * nz, -1, dtype=np.int32)
-    _scatter(V, F, lo, h, nx, ny, nz, float(band), max(1, min(nx, 64)), d2, tri)
+    if block_index is None:
+        size = nx * ny * nz
+        block_index = np.zeros((0, 0, 0), dtype=np.int32)
+    else:
+        size = (int(block_index.max()) + 1) * BLOCK ** 3 if block_index.size else 0
+    d2 = np.full(size, np.inf, dtype=np.float32)
+    tri = np.full(size, -1, dtype=np.int32)
+    _scatter(V, F, lo, h, nx, ny, nz, float(band), max(1, min(nx, 64)), d2, tri,
+             np.ascontiguousarray(block_index, dtype=np.int32))
     return d2, tri
 
 

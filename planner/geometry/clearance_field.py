@@ -39,8 +39,15 @@ mesh's business, not the field's. Beyond the band (inside) values stay within ~0
 true distance on smooth walls. Each axis derivative of the interpolant is a mean of node
 differences of a 1-Lipschitz function, so the field is √3-Lipschitz at most.
 
-A mesh whose grid would exceed :data:`MAX_NODES` gets a coarser spacing
-(:func:`field_spacing`); the bounds above grow with it (the crease terms as h², the rim as h).
+A mesh whose grid would exceed :data:`MAX_NODES` (an organ's vessels, a 256³ image) gets a
+*two-level* field instead (:mod:`.clearance_fine`): a coarse grid of at most
+:data:`COARSE_NODES` nodes, refined by blocks of 8³ nodes at the default h kept only where
+they come within :data:`FINE_REACH` (2.5 a) of the surface. There every node within the reach
+is exact, its sign from the nearest feature's pseudo-normal, so the bounds above hold
+unchanged near the 1 a decision; off the kept blocks (at least 2.5 a from the wall) the coarse
+value is used, pushed out to ±2.5 a. The coarse grid's sign is right there for coarse spacings
+up to ~2.9 a: its nodes near the surface are exact, and a 1-Lipschitz function interpolated
+over a cell of diagonal √3 h errs by less than √3 h / 2.
 
 Cache: :func:`load_or_build` keeps the field in ``<mesh dir>/.microbot-cache/`` (else
 ``$XDG_CACHE_HOME/microbot`` or ``~/.cache/microbot``) under the file's content hash, so a
@@ -50,8 +57,8 @@ second run loads it in well under a second. Lengths in a throughout.
 from __future__ import annotations
 
 import math
-import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from dataclasses import field as dataclass_field
 from pathlib import Path
 
 import numpy as np
@@ -59,16 +66,25 @@ from numba import njit, prange
 
 from planner.geometry import clearance_build as build
 from planner.geometry.clearance_far import far_distances
+from planner.geometry.clearance_fine import build_fine
+from planner.geometry.clearance_grid import OUTSIDE, default_band, field_value, trilinear
 from planner.util.atomic import atomic_path
+from planner.util.cache import cache_dirs
 
 #: Default node spacing, a.
 DEFAULT_SPACING = 0.3
-#: Largest grid built (nodes); a bigger mesh gets a coarser spacing, and larger error bounds.
+#: Largest one-level grid built (nodes); a bigger mesh gets a two-level field.
 MAX_NODES = 1 << 25
-#: :func:`trilinear` outside the grid (the grid has two nodes of outside on every side).
-OUTSIDE = -1.0e30
+#: Nodes of a two-level field's coarse grid, at most (its fine blocks hold the 1 a decision).
+COARSE_NODES = 1 << 23
+#: A two-level field keeps fine blocks over every point within this distance of the surface, a
+#: (the coarse grid's sign is right beyond it, for a coarse spacing up to ~2.9 a).
+FINE_REACH = 2.5
 #: Bumped whenever the construction changes, so old cache files are rebuilt.
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+
+__all__ = ["OUTSIDE", "default_band", "trilinear", "ClearanceField", "build_clearance_field",
+           "load_or_build"]
 
 
 @dataclass(frozen=True)
@@ -85,12 +101,28 @@ class ClearanceField:
         Signed distance to the surface at node ``lo + (i, j, k) h``, a; C-contiguous.
     band : float
         Nodes within this distance of the surface are exact, a.
+    fine_lo, fine_spacing, fine_index, fine_values, fine_reach
+        A two-level field's fine part (:mod:`.clearance_fine`): node (i, j, k) at
+        ``fine_lo + (i, j, k) fine_spacing``, stored in block ``fine_index[i // 8, j // 8,
+        k // 8]`` (−1: not kept) of ``fine_values`` (K, 8, 8, 8) float32; every point within
+        ``fine_reach`` of the surface lies in kept blocks. A one-level field has no blocks.
     """
 
     lo: np.ndarray
     spacing: float
     values: np.ndarray
     band: float
+    fine_lo: np.ndarray = dataclass_field(default_factory=lambda: np.zeros(3))
+    fine_spacing: float = 1.0
+    fine_index: np.ndarray = dataclass_field(default_factory=lambda: np.zeros((0, 0, 0), np.int32))
+    fine_values: np.ndarray = dataclass_field(default_factory=lambda: np.zeros(
+        (0, build.BLOCK, build.BLOCK, build.BLOCK), np.float32))
+    fine_reach: float = 0.0
+
+    @property
+    def two_level(self) -> bool:
+        """Whether fine blocks near the surface refine a coarse grid."""
+        return self.fine_index.shape[0] > 0
 
     @property
     def dims(self) -> np.ndarray:
@@ -103,72 +135,44 @@ class ClearanceField:
         return 1.0 / self.spacing
 
     def kernel_fields(self) -> dict:
-        """The four kernel fields, ready for ``WorldArrays(**..., **field.kernel_fields())``:
-        ``field_lo`` (3,) f8, ``field_inv_h`` float, ``field_dims`` (3,) i8, ``field_values``."""
+        """The kernel fields, ready for ``WorldArrays(**..., **field.kernel_fields())``:
+        ``field_lo`` (3,) f8, ``field_inv_h`` float, ``field_dims`` (3,) i8, ``field_values``,
+        then the fine part's ``fine_lo``, ``fine_inv_h``, ``fine_index``, ``fine_values`` and
+        ``fine_reach`` (:func:`.field_value` reads them)."""
         return {"field_lo": np.ascontiguousarray(self.lo, dtype=np.float64),
                 "field_inv_h": float(self.inv_spacing),
                 "field_dims": self.dims,
-                "field_values": np.ascontiguousarray(self.values, dtype=np.float32)}
+                "field_values": np.ascontiguousarray(self.values, dtype=np.float32),
+                "fine_lo": np.ascontiguousarray(self.fine_lo, dtype=np.float64),
+                "fine_inv_h": float(1.0 / self.fine_spacing),
+                "fine_index": np.ascontiguousarray(self.fine_index, dtype=np.int32),
+                "fine_values": np.ascontiguousarray(self.fine_values, dtype=np.float32),
+                "fine_reach": float(self.fine_reach)}
 
     def at(self, points) -> np.ndarray:
         """Interpolated clearance at points (P, 3) a → (P,) float64 a (:data:`OUTSIDE` off the
         grid)."""
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        f = self.kernel_fields()
-        return clearance_points(f["field_lo"], f["field_inv_h"], f["field_dims"],
-                                f["field_values"], pts)
+        return clearance_points(*self.kernel_fields().values(), pts)
 
 
 def empty_kernel_fields() -> dict:
     """The kernel fields of a vessel that has no field (every other kind): a 0×0×0 grid, on
     which :func:`trilinear` returns :data:`OUTSIDE`."""
-    return {"field_lo": np.zeros(3), "field_inv_h": 1.0,
-            "field_dims": np.zeros(3, dtype=np.int64),
-            "field_values": np.zeros((0, 0, 0), dtype=np.float32)}
-
-
-@njit(cache=True, inline="always")
-def trilinear(field_lo, field_inv_h, field_dims, field_values, x, y, z):
-    """Interpolated signed clearance at (x, y, z), a; :data:`OUTSIDE` off the grid (or NaN in).
-
-    ``field_values`` is (nx, ny, nz) float32, ``field_dims`` its shape (int64), the node
-    (i, j, k) at ``field_lo + (i, j, k) / field_inv_h``.
-    """
-    fx = (x - field_lo[0]) * field_inv_h
-    fy = (y - field_lo[1]) * field_inv_h
-    fz = (z - field_lo[2]) * field_inv_h
-    nx, ny, nz = field_dims[0], field_dims[1], field_dims[2]
-    if not (fx >= 0.0 and fy >= 0.0 and fz >= 0.0
-            and fx <= nx - 1 and fy <= ny - 1 and fz <= nz - 1):
-        return OUTSIDE
-    i = min(int(fx), nx - 2)
-    j = min(int(fy), ny - 2)
-    k = min(int(fz), nz - 2)
-    tx, ty, tz = fx - i, fy - j, fz - k
-    v = field_values
-    c00 = v[i, j, k] + (v[i, j, k + 1] - v[i, j, k]) * tz
-    c01 = v[i, j + 1, k] + (v[i, j + 1, k + 1] - v[i, j + 1, k]) * tz
-    c10 = v[i + 1, j, k] + (v[i + 1, j, k + 1] - v[i + 1, j, k]) * tz
-    c11 = v[i + 1, j + 1, k] + (v[i + 1, j + 1, k + 1] - v[i + 1, j + 1, k]) * tz
-    c0 = c00 + (c01 - c00) * ty
-    c1 = c10 + (c11 - c10) * ty
-    return c0 + (c1 - c0) * tx
+    return ClearanceField(lo=np.zeros(3), spacing=1.0, values=np.zeros((0, 0, 0), np.float32),
+                          band=0.0).kernel_fields()
 
 
 @njit(cache=True, parallel=True)
-def clearance_points(field_lo, field_inv_h, field_dims, field_values, points):
-    """:func:`trilinear` at points (P, 3) a → (P,) float64 a."""
+def clearance_points(field_lo, field_inv_h, field_dims, field_values, fine_lo, fine_inv_h,
+                     fine_index, fine_values, fine_reach, points):
+    """:func:`.field_value` at points (P, 3) a → (P,) float64 a."""
     out = np.empty(points.shape[0])
     for p in prange(points.shape[0]):
-        out[p] = trilinear(field_lo, field_inv_h, field_dims, field_values,
-                           points[p, 0], points[p, 1], points[p, 2])
+        out[p] = field_value(field_lo, field_inv_h, field_dims, field_values, fine_lo,
+                             fine_inv_h, fine_index, fine_values, fine_reach,
+                             points[p, 0], points[p, 1], points[p, 2])
     return out
-
-
-def default_band(spacing: float) -> float:
-    """Exact-distance band, a: every node of every grid cell that holds a point of clearance
-    ≤ 1.1 a is within ``1.1 + √3 h`` of the surface."""
-    return 1.1 + math.sqrt(3.0) * spacing
 
 
 def field_spacing(bounds, spacing: float = DEFAULT_SPACING, max_nodes: int = MAX_NODES) -> float:
@@ -224,54 +228,72 @@ def build_clearance_field(mesh, spacing: float = DEFAULT_SPACING, band=None) -> 
 
 # --- cache -----------------------------------------------------------------------------------
 
-def cache_dirs(mesh_path) -> list[Path]:
-    """Where the field of ``mesh_path`` is cached, in order of preference."""
-    dirs = [Path(mesh_path).parent / ".microbot-cache"]
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    try:
-        dirs.append(Path(xdg) / "microbot" if xdg else Path.home() / ".cache" / "microbot")
-    except RuntimeError:  # no home folder: the mesh's own folder only
-        pass
-    return dirs
+def refine(coarse: ClearanceField, mesh, spacing: float = DEFAULT_SPACING) -> ClearanceField:
+    """``coarse`` with fine blocks of ``spacing`` near the surface of ``mesh``: a two-level
+    field (:mod:`.clearance_fine`)."""
+    V = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    lo, dims = _grid(np.stack([V.min(axis=0), V.max(axis=0)]), float(spacing))
+    index, values = build_fine(V, F, lo, float(spacing), dims, FINE_REACH, coarse)
+    return replace(coarse, fine_lo=lo, fine_spacing=float(spacing), fine_index=index,
+                   fine_values=values, fine_reach=FINE_REACH)
 
 
-def cache_name(vessel_mesh, spacing: float) -> str:
-    """``<stem>-<sha256[:16]>-h<h>.npz`` (``-s<scale>`` added for a scale other than 1)."""
+def plan_field(bounds, spacing: float = DEFAULT_SPACING) -> tuple[float, bool]:
+    """(grid spacing, two-level) of the field over ``bounds`` (2, 3): one grid of ``spacing``
+    while it holds at most :data:`MAX_NODES` nodes; beyond, a coarse grid of at most
+    :data:`COARSE_NODES` nodes refined by fine blocks of ``spacing`` near the surface."""
+    bounds = np.asarray(bounds, dtype=np.float64)
+    if int(np.prod(_grid(bounds, float(spacing))[1])) <= MAX_NODES:
+        return float(spacing), False
+    return field_spacing(bounds, spacing, COARSE_NODES), True
+
+
+# --- cache -----------------------------------------------------------------------------------
+
+def cache_name(vessel_mesh, spacing: float, two_level: bool = False) -> str:
+    """``<stem>-<sha256[:16]>-h<h>.npz`` (``-s<scale>`` added for a scale other than 1,
+    ``-fine`` for a two-level field)."""
     scale = "" if vessel_mesh.scale == 1.0 else f"-s{float(vessel_mesh.scale)!r}"
-    return f"{vessel_mesh.path.stem}-{vessel_mesh.sha256[:16]}-h{float(spacing)!r}{scale}.npz"
+    fine = "-fine" if two_level else ""
+    return (f"{vessel_mesh.path.stem}-{vessel_mesh.sha256[:16]}-h{float(spacing)!r}{scale}"
+            f"{fine}.npz")
 
 
-def _meta(vessel_mesh, spacing: float, band: float) -> np.ndarray:
+def _meta(vessel_mesh, spacing: float, band: float, fine_spacing: float) -> np.ndarray:
     return np.array([f"v{FORMAT_VERSION}", vessel_mesh.sha256, repr(float(vessel_mesh.scale)),
-                     repr(float(spacing)), repr(float(band))])
+                     repr(float(spacing)), repr(float(band)), repr(float(fine_spacing)),
+                     repr(FINE_REACH)])
 
 
 def load_or_build(vessel_mesh, spacing: float = DEFAULT_SPACING) -> ClearanceField:
     """The clearance field of a :class:`~planner.config.mesh_file.VesselMesh`, from the cache
     when a valid one exists, else built and cached (atomically).
 
-    ``spacing`` is coarsened only for a mesh whose grid would exceed :data:`MAX_NODES`
-    (:func:`field_spacing`). A cache file that cannot be read, or whose metadata or arrays do
+    A mesh whose grid of ``spacing`` would exceed :data:`MAX_NODES` gets a two-level field
+    (:func:`plan_field`). A cache file that cannot be read, or whose metadata or arrays do
     not match this mesh and spacing, is rebuilt and replaced. When no cache folder is writable
     the field is built and returned without being stored.
     """
-    h = field_spacing(vessel_mesh.bounds, spacing)
+    h, two_level = plan_field(vessel_mesh.bounds, spacing)
     band = default_band(h)
-    name = cache_name(vessel_mesh, h)
-    meta = _meta(vessel_mesh, h, band)
+    name = cache_name(vessel_mesh, h, two_level)
+    meta = _meta(vessel_mesh, h, band, spacing if two_level else 0.0)
     dims = _grid(vessel_mesh.bounds, h)[1]
     for folder in cache_dirs(vessel_mesh.path):
-        field = _read_cached(folder / name, meta, dims)
-        if field is not None:
-            return field
-    field = build_clearance_field(vessel_mesh, h, band)
+        cached = _read_cached(folder / name, meta, dims, two_level)
+        if cached is not None:
+            return cached
+    built = build_clearance_field(vessel_mesh, h, band)
+    if two_level:
+        built = refine(built, vessel_mesh, spacing)
     for folder in cache_dirs(vessel_mesh.path):
-        if _write_cached(folder / name, field, meta):
+        if _write_cached(folder / name, built, meta):
             break
-    return field
+    return built
 
 
-def _read_cached(path: Path, meta: np.ndarray, dims) -> "ClearanceField | None":
+def _read_cached(path: Path, meta: np.ndarray, dims, two_level: bool) -> "ClearanceField | None":
     if not path.is_file():
         return None
     try:
@@ -279,22 +301,42 @@ def _read_cached(path: Path, meta: np.ndarray, dims) -> "ClearanceField | None":
             stored_meta = data["meta"]
             lo = np.asarray(data["lo"], dtype=np.float64)
             values = data["values"]
+            fine = {k: data[k] for k in ("fine_lo", "fine_index", "fine_values")} \
+                if two_level else {}
     except Exception:  # truncated, not a zip, CRC mismatch, missing key: rebuild
         return None
     ok = (stored_meta.shape == meta.shape and bool((stored_meta == meta).all())
           and lo.shape == (3,) and bool(np.isfinite(lo).all())
           and values.dtype == np.float32 and values.shape == tuple(dims)
           and bool(np.isfinite(values).all()))
+    if ok and two_level:
+        index, blocks = fine["fine_index"], fine["fine_values"]
+        ok = (fine["fine_lo"].shape == (3,) and index.dtype == np.int32 and index.ndim == 3
+              and blocks.dtype == np.float32 and blocks.shape[1:] == (build.BLOCK,) * 3
+              and int(index.max(initial=-1)) < blocks.shape[0]
+              and bool(np.isfinite(blocks).all()))
     if not ok:
         return None
-    return ClearanceField(lo=lo, spacing=float(meta[3]), values=np.ascontiguousarray(values),
-                          band=float(meta[4]))
+    field = ClearanceField(lo=lo, spacing=float(meta[3]), values=np.ascontiguousarray(values),
+                           band=float(meta[4]))
+    if two_level:
+        field = replace(field, fine_lo=np.asarray(fine["fine_lo"], dtype=np.float64),
+                        fine_spacing=float(meta[5]),
+                        fine_index=np.ascontiguousarray(fine["fine_index"]),
+                        fine_values=np.ascontiguousarray(fine["fine_values"]),
+                        fine_reach=float(meta[6]))
+    return field
 
 
 def _write_cached(path: Path, field: ClearanceField, meta: np.ndarray) -> bool:
+    fine = ({"fine_lo": field.fine_lo, "fine_index": field.fine_index,
+             "fine_values": field.fine_values} if field.two_level else {})
+    # A two-level field's blocks (~250 MB for a 256³ image) are stored as they are: zlib took
+    # 6 s of a 20 s first run there, and a cache is for reading back fast.
+    save = np.savez if field.two_level else np.savez_compressed
     try:
         with atomic_path(path, suffix=".npz") as tmp:
-            np.savez_compressed(tmp, meta=meta, lo=field.lo, values=field.values)
+            save(tmp, meta=meta, lo=field.lo, values=field.values, **fine)
     except OSError:
         return False
     return True

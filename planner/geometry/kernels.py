@@ -26,7 +26,7 @@ from numba.extending import overload
 
 from planner.config import VESSEL_KINDS, VesselKind
 from planner.geometry.bins import grid_bin
-from planner.geometry.clearance_field import trilinear
+from planner.geometry.clearance_grid import field_value
 from planner.geometry.network_kernels import deepest_segment, inside_network
 from planner.geometry.rbc import (
     HALF_THICKNESS_PER_SCALE,
@@ -82,12 +82,19 @@ class SegmentArrays(NamedTuple):
 class FieldArrays(NamedTuple):
     """A mesh vessel's clearance field (:class:`~planner.geometry.clearance_field.ClearanceField`):
     signed distance to the surface (a, positive inside) at the grid nodes
-    ``field_lo + (i, j, k) / field_inv_h``; other kinds carry an empty grid."""
+    ``field_lo + (i, j, k) / field_inv_h``, and a two-level field's fine blocks near the
+    surface (:func:`~planner.geometry.clearance_grid.field_value`); other kinds carry an empty
+    grid."""
 
     field_lo: np.ndarray  # (3,) float64, a
     field_inv_h: float  # 1/a
     field_dims: np.ndarray  # (3,) int64
     field_values: np.ndarray  # (nx, ny, nz) float32, a
+    fine_lo: np.ndarray  # (3,) float64, a: a two-level field's fine blocks (else none)
+    fine_inv_h: float  # 1/a
+    fine_index: np.ndarray  # (nbx, nby, nbz) int32, -1: no block
+    fine_values: np.ndarray  # (K, 8, 8, 8) float32, a
+    fine_reach: float  # a
 
 
 class CellBins(NamedTuple):
@@ -232,10 +239,11 @@ def section(vessel, z):
 @njit(cache=True, inline="always")
 def field_clearance(vessel, x, y, z):
     """A mesh vessel's clearance at (x, y, z): the interpolated signed distance to its surface,
-    a, positive inside (:func:`planner.geometry.clearance_field.trilinear`; a large negative
+    a, positive inside (:func:`planner.geometry.clearance_grid.field_value`; a large negative
     number outside the field's grid)."""
-    return trilinear(vessel.field_lo, vessel.field_inv_h, vessel.field_dims,
-                     vessel.field_values, x, y, z)
+    return field_value(vessel.field_lo, vessel.field_inv_h, vessel.field_dims,
+                       vessel.field_values, vessel.fine_lo, vessel.fine_inv_h,
+                       vessel.fine_index, vessel.fine_values, vessel.fine_reach, x, y, z)
 
 
 def vessel_depth(vessel, x, y, z):
@@ -373,14 +381,27 @@ def in_cells(world, x, y, z, inflate):
     return False
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def feasible(world, x, y, z):
-    """True when a robot centre at (x, y, z) keeps 1 a from the wall, the ends and every cell."""
+    """True when a robot centre at (x, y, z) keeps 1 a from the wall, the ends and every cell.
+
+    Called, not inlined: compiled once per world family and linked into every kernel that
+    tests points (the lattice, the sensor, the smoothing), which cut the first run's compile
+    of a mesh vessel's plan from 70 s to 39 s for ~15 % more time per test (docs/method.md
+    §10). The simulator's substep loop, the hottest, inlines :func:`feasible_inline`.
+    """
     return (inside_vessel(world, x, y, z, ROBOT_CLEARANCE)
             and not in_cells(world, x, y, z, True))
 
 
 @njit(cache=True, inline="always")
+def feasible_inline(world, x, y, z):
+    """:func:`feasible`, inlined into its caller: the simulator's substep loop only."""
+    return (inside_vessel(world, x, y, z, ROBOT_CLEARANCE)
+            and not in_cells(world, x, y, z, True))
+
+
+@njit(cache=True)  # called, not inlined, as feasible is
 def feasible_listed(world, x, y, z, listed, n_listed):
     """:func:`feasible`, also testing the cells ``listed[:n_listed]`` one by one: moving cells
     that have left the reach of the bins they were registered in (planner.sim.moving_cells)."""
@@ -392,7 +413,7 @@ def feasible_listed(world, x, y, z, listed, n_listed):
     return True
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)  # called, not inlined, as feasible is
 def occupied(world, x, y, z):
     """What the sensor sees: True inside a cell (exact approximate shape) or outside the vessel."""
     return (not inside_vessel(world, x, y, z, 0.0)) or in_cells(world, x, y, z, False)

@@ -29,7 +29,8 @@ import numpy as np
 from numba import njit, prange
 
 from planner.config import NETWORK_KINDS, ROBOT_RADIUS, VesselKind, VesselSpec
-from planner.config.mesh_file import read_vessel_mesh
+from planner.config.specs import SURFACE_KINDS
+from planner.config.surface import vessel_surface
 from planner.geometry import kernels, network_kernels
 from planner.geometry.clearance_field import load_or_build
 from planner.geometry.kernels import (KIND_CODES, KIND_MESH, KIND_NETWORK, MeshVesselParams,
@@ -67,7 +68,9 @@ class Vessel:
 
     @property
     def is_mesh(self) -> bool:
-        return self.spec.kind == VesselKind.MESH
+        """A mesh or a volume vessel: a closed surface tested through its clearance field (a
+        volume's is the iso-surface of its mask)."""
+        return self.spec.kind in SURFACE_KINDS
 
     @property
     def has_axis(self) -> bool:
@@ -102,11 +105,11 @@ class Vessel:
 
     @functools.cached_property
     def mesh(self):
-        """The capped, oriented surface of a mesh vessel
+        """The capped, oriented surface of a mesh or volume vessel
         (:class:`~planner.config.mesh_file.VesselMesh`)."""
         if not self.is_mesh:
             raise ValueError(f"a {self.kind} vessel has no mesh")
-        return read_vessel_mesh(self.spec.file, self.spec.scale)
+        return vessel_surface(self.spec)
 
     @functools.cached_property
     def clearance_field(self):
@@ -132,9 +135,14 @@ class Vessel:
 
     def part_boxes(self) -> np.ndarray:
         """Boxes whose union covers the lumen, shape (K, 2, 3): (lo, hi) per box, a; a network's
-        are its segments' exact boxes, every other bounded kind has one box, :meth:`bounds`."""
+        are its segments' exact boxes, a volume's the blocks of its mask that hold lumen, every
+        other bounded kind has one box, :meth:`bounds`."""
         if self.is_network:
             return self.network.boxes.copy()
+        if self.kind == VesselKind.VOLUME:  # a mask knows where its lumen is
+            from planner.config.volume_file import read_volume
+
+            return read_volume(self.spec).part_boxes()
         lo, hi = self.bounds()
         return np.stack([lo, hi])[None]
 

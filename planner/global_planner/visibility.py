@@ -90,7 +90,7 @@ def wall_lipschitz(vessel) -> float:
     network depth (1: a max of mins of distances), the mesh clearance field
     (:data:`MESH_FIELD_LIPSCHITZ`); 1 for straight and free."""
     s = vessel.spec
-    if vessel.kind == VesselKind.MESH:
+    if vessel.is_mesh:  # a mesh or a volume: both are tested through the clearance field
         return MESH_FIELD_LIPSCHITZ
     if vessel.kind == VesselKind.CURVED:
         return math.sqrt(1.0 + (abs(s.r1 * s.k1) + abs(s.r0 * s.k2)) ** 2)
@@ -120,7 +120,7 @@ def clearance_args(world, cap: float = DEFAULT_CAP) -> ClearanceArrays:
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)  # called, not inlined: see planner.geometry.kernels.feasible
 def clearance_bound(c, x, y, z):
     """Lower bound on the distance from (x, y, z) to the infeasible set, a; < 0 when infeasible."""
     best = c.cap

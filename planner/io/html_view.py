@@ -349,8 +349,8 @@ def write_run_view(path: str | Path, world, result, title: str = "") -> None:
     write_html_view(path, world, result.plan.path, rec["position"], rec["t"],
                     rec["position"][0], result.plan.target,
                     cells_over_time=centers, cell_axes_over_time=axes,
-                    title=title or f"{result.controller} controller: "
-                    f"{'reached' if result.reached else 'did not reach'} the target in "
+                    title=title or f"{world.vessel.spec.describe()}: {result.controller} "
+                    f"controller {'reached' if result.reached else 'did not reach'} the target in "
                     f"{result.steps} steps")
 
 
@@ -361,6 +361,6 @@ def write_survey_view(path: str | Path, world, result, title: str = "") -> None:
     write_html_view(path, world, result.tour_path, rec["position"], rec["t"], result.start,
                     None, waypoints=result.waypoints, visited=result.visit_step >= 0,
                     path_label="tour (shortest path)",
-                    title=title or f"Survey ({result.pattern}, {result.controller} controller):"
-                    f" {result.visited}/{len(result.waypoints)} waypoints visited, "
+                    title=title or f"Survey ({result.pattern}, {result.controller} controller)"
+                    f" of the {world.vessel.spec.describe()}: {result.visited}/{len(result.waypoints)} waypoints visited, "
                     f"coverage {100 * result.coverage:.1f} %")

@@ -226,7 +226,7 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
     cb = fig.colorbar(sc, cax=fig.add_axes(RUN_COLORBAR))
     cb.set_label("time (τ)")
     # A figure title: the 3D axes may overhang the figure, and their own title with them.
-    fig.suptitle(title or f"{result.controller} controller: "
+    fig.suptitle(title or f"{world.vessel.spec.describe()}: {result.controller} controller "
                  f"{'reached' if result.reached else 'did not reach'} the target"
                  + (cells_caption(len(world.cells), moving is not None)),
                  y=0.98)

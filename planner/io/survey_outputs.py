@@ -159,9 +159,7 @@ def plot_survey(world, result, path, title: str = "") -> None:
     ratio = result.time_ratio
     ax2.set_title(f"coverage {100 * result.coverage:.1f} % in {result.time:.1f} τ"
                   + (f" ({ratio:.2f} × lower bound)" if ratio is not None else ""), fontsize=12)
-    kind = world.vessel.spec
-    vessel = (f"R {kind.radius:g}, L {kind.length:g}" if kind.kind == "straight"
-              else f"curved, L {kind.length:g}")
+    vessel = world.vessel.spec.describe()
     fig.suptitle(title or f"Survey ({result.pattern}, {result.controller} controller): {vessel}, "
                  f"{len(world.cells)} cells, {result.visited}/{len(result.waypoints)} waypoints "
                  f"visited, {result.steps} steps", fontsize=13, x=0.5, y=0.985)

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit, prange
 
 from planner.config import FlowSpec, RobotSpec
-from planner.geometry.kernels import PARALLEL_MIN_ROBOTS, feasible, threads_for
+from planner.geometry.kernels import PARALLEL_MIN_ROBOTS, feasible_inline, threads_for
 from planner.geometry.world import World
 from planner.sim.flow import flow_at, flow_params, flow_points
 from planner.sim.frame import frame_scalar
@@ -116,7 +116,7 @@ def robot_substep(world, fp, x, y, z, px, py, pz, xi0, xi1, xi2, eta0, eta1, eta
     Returns the new centre and p, and whether the move was reverted (a collision).
     """
     nx, ny, nz = propose_move(world, fp, x, y, z, px, py, pz, xi0, xi1, xi2, v_sp, dt, st)
-    hit = not feasible(world, nx, ny, nz)
+    hit = not feasible_inline(world, nx, ny, nz)
     if not hit:
         x, y, z = nx, ny, nz
     px, py, pz = turn_heading(px, py, pz, eta0, eta1, eta2, sr, cx, cy, cz)

@@ -1,0 +1,240 @@
+"""Volume vessels (docs/method.md §2): segmentation masks read from NIfTI, NRRD, TIFF and .npy,
+their lumen (the 0.5 iso-surface), centreline defaults and the readers' errors."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner.config import load_scene, parse_scene
+from planner.config.volume_file import MAX_VOXELS, read_volume
+from planner.errors import SceneError
+from planner.geometry.vessel import Vessel
+
+ROOT = Path(__file__).resolve().parents[1]
+R, L = 12, 100
+
+
+def cylinder_mask() -> np.ndarray:
+    """Voxel centres within R of the axis, the axis through voxel (16, 16, ·), L slices along
+    z (axes x, y, z)."""
+    x = np.arange(-16, 17)
+    X, Y, _ = np.meshgrid(x, x, np.arange(L), indexing="ij")
+    return (X ** 2 + Y ** 2 <= R ** 2).astype(np.uint8)
+
+
+def write(folder: Path, fmt: str, mask: np.ndarray, spacing=(1.0, 1.0, 1.0)) -> Path:
+    if fmt == "npy":
+        path = folder / "v.npy"
+        np.save(path, mask)
+    elif fmt == "nii.gz":
+        import nibabel
+
+        path = folder / "v.nii.gz"
+        affine = np.diag(list(spacing) + [1.0])
+        nibabel.save(nibabel.Nifti1Image(mask, affine), path)
+    elif fmt == "nrrd":
+        import nrrd
+
+        path = folder / "v.nrrd"
+        nrrd.write(str(path), mask, {"space": "left-posterior-superior",
+                                     "space directions": np.diag(spacing),
+                                     "space origin": np.zeros(3)})
+    else:
+        import tifffile
+
+        path = folder / "v.tif"  # pages are z: (z, y, x)
+        tifffile.imwrite(path, np.ascontiguousarray(mask.transpose(2, 1, 0)), imagej=True,
+                         resolution=(1.0 / spacing[0], 1.0 / spacing[1]),
+                         metadata={"spacing": spacing[2], "unit": "um"})
+    return path
+
+
+def volume_spec(path: Path, endpoints=None, **keys):
+    vessel = {"kind": "volume", "file": str(path), **keys}
+    if path.suffix == ".npy" and "spacing" not in keys:
+        vessel["spacing"] = [1, 1, 1]
+    ends = {} if endpoints is None else {"start": endpoints[0], "target": endpoints[1]}
+    return parse_scene({"vessel": vessel, **ends})
+
+
+@pytest.mark.parametrize("fmt", ["npy", "nii.gz", "nrrd", "tif"])
+def test_a_voxelised_cylinder_has_the_straight_vessels_lumen(tmp_path, fmt):
+    mask = cylinder_mask()
+    scene = volume_spec(write(tmp_path, fmt, mask))
+    lumen = read_volume(scene.vessel)
+    # The iso-surface holds the mask's own voxels (-0.11 % here)...
+    assert lumen.mesh.volume == pytest.approx(mask.sum(), rel=2e-3)
+    # ...which, for voxel centres within R, are 2.5 % fewer than pi R^2 L (Gauss's circle
+    # problem: 441 centres in a disc of area 452.4).
+    assert lumen.mesh.volume == pytest.approx(math.pi * R * R * L, rel=0.03)
+    # The lumen runs out of the image at both ends: two capped ends on the image box.
+    assert sorted(round(float(e.center[2]), 6) for e in lumen.mesh.ends) == [-0.5, 99.5]
+    assert scene.start == pytest.approx((16.0, 16.0, 0.75)) and \
+        scene.target == pytest.approx((16.0, 16.0, 98.25))
+    v = Vessel(scene.vessel)
+    axis = np.column_stack([np.full(5, 16.0), np.full(5, 16.0), np.linspace(1, 98, 5)])
+    assert v.inside(axis, 1.0).all()
+    assert not v.inside(np.array([[16.0 + 12.6, 16.0, 50.0], [16.0, 16.0, -0.6]]), 0.0).any()
+
+
+def test_the_route_equals_the_straight_vessels(cli, tmp_path):
+    path = write(tmp_path, "nii.gz", cylinder_mask())
+    scene = tmp_path / "v.yaml"
+    scene.write_text(f"vessel: {{kind: volume, file: {path.name}}}\n")
+    straight = tmp_path / "s.yaml"
+    straight.write_text("vessel: {kind: straight, radius: 12, length: 100}\n")
+    volume = cli("shortest-path", "--vessel", str(scene), "--json")
+    assert volume.exit_code == 0, volume.output
+    out = json.loads(volume.stdout)
+    ref = cli("shortest-path", "--vessel", str(straight), "--start", "0,0,0.75",
+              "--target", "0,0,98.25", "--json")
+    assert ref.exit_code == 0, ref.output
+    assert out["length"] == pytest.approx(json.loads(ref.stdout)["length"], rel=0.01)
+
+
+def test_header_spacing_scale_and_the_spacing_key(tmp_path):
+    mask = cylinder_mask()
+    path = write(tmp_path, "nii.gz", mask, spacing=(0.5, 0.5, 2.0))
+    lumen = read_volume(volume_spec(path, scale=2.0).vessel)  # voxels of 1 x 1 x 4 a
+    assert lumen.mesh.volume == pytest.approx(4 * mask.sum(), rel=2e-3)
+    lumen = read_volume(volume_spec(path, spacing=[1, 1, 1], scale=3.0).vessel)
+    assert lumen.mesh.volume == pytest.approx(27 * mask.sum(), rel=2e-3)
+
+
+def test_label_threshold_and_component(tmp_path):
+    image = np.zeros((40, 20, 20), dtype=np.int16)
+    image[2:12, 5:15, 5:15] = 1  # 1000 voxels
+    image[20:38, 5:15, 5:15] = 2  # 1800 voxels
+    path = tmp_path / "labels.npy"
+    np.save(path, image)
+    voxels = {}
+    blobs = ([7, 10, 10], [29, 10, 10])  # closed blobs have no centreline defaults: give them
+    for keys in ({}, {"label": 1}, {"label": 2}, {"threshold": 1.5}, {"component": 2},
+                 {"component": "all"}):
+        voxels[json.dumps(keys)] = read_volume(volume_spec(path, blobs, **keys).vessel).voxels
+    assert voxels == {"{}": 1800, '{"label": 1}': 1000, '{"label": 2}': 1800,
+                      '{"threshold": 1.5}': 1800, '{"component": 2}': 1000,
+                      '{"component": "all"}': 2800}
+    with pytest.raises(SceneError, match="vessel.component: the mask has 2 26-connected"):
+        volume_spec(path, blobs, component=3)
+    with pytest.raises(SceneError, match="vessel.threshold: give label"):
+        volume_spec(path, blobs, label=1, threshold=1)
+
+
+def test_smoothing_keeps_the_lumen_and_rounds_it(tmp_path):
+    path = write(tmp_path, "npy", cylinder_mask())
+    plain = read_volume(volume_spec(path).vessel).mesh
+    smooth = read_volume(volume_spec(path, smooth=1.0).vessel).mesh
+    assert smooth.volume == pytest.approx(plain.volume, rel=0.02)
+    assert len(smooth.faces) != len(plain.faces)
+
+
+def test_a_closed_volume_defaults_to_its_centreline_ends(tmp_path):
+    mask = np.pad(cylinder_mask(), ((4, 4), (4, 4), (4, 4)))  # zeros all round: closed ends
+    scene = volume_spec(write(tmp_path, "npy", mask))
+    lumen = read_volume(scene.vessel)
+    assert lumen.mesh.ends == ()
+    v = Vessel(scene.vessel)
+    start, target = np.array(scene.start), np.array(scene.target)
+    assert v.inside(np.stack([start, target]), 1.0).all()
+    assert abs(target[2] - start[2]) > 60  # the skeleton's two ends, near either rounded end
+    assert np.allclose(start[:2], 20.0, atol=1.5) and np.allclose(target[:2], 20.0, atol=1.5)
+
+
+def test_the_bundled_volume_is_the_bifurcation():
+    scene = load_scene("bifurcation-volume")
+    lumen = read_volume(scene.vessel)
+    assert len(lumen.mesh.ends) == 3
+    assert lumen.mesh.volume == pytest.approx(lumen.voxels, rel=2e-3)
+    assert scene.start == pytest.approx((0.0, 0.0, 1.25), abs=1e-5)  # the trunk, the widest
+    network = Vessel(load_scene("bifurcation").vessel)
+    pts = np.array([[0, 0, 75], [20, 0, 215], [-20, 0, 215], [0, 0, 150]], dtype=float)
+    assert network.inside(pts, 1.0).all() and Vessel(scene.vessel).inside(pts, 1.0).all()
+
+
+def _nifti_bytes(mask) -> bytes:
+    import io
+
+    import nibabel
+
+    img = nibabel.Nifti1Image(mask, np.eye(4))
+    buf = io.BytesIO()
+    file_map = nibabel.Nifti1Image.make_file_map({"image": buf, "header": buf})
+    img.to_file_map(file_map)
+    return buf.getvalue()
+
+
+BAD_VOLUMES = {
+    "flat.npy": (lambda p: np.save(p, np.ones((20, 20), np.uint8)), "is not a 3-D image"),
+    "empty.npy": (lambda p: np.save(p, np.zeros((8, 8, 8), np.uint8)), "the mask is empty"),
+    "huge.npy": (lambda p: p.write_bytes(_huge_npy_header()), "crop or downsample"),
+    "corrupt.nii": (lambda p: p.write_bytes(b"\x00" * 100 + b"garbage" * 50), "cannot be read"),
+    "cut.nii": (lambda p: p.write_bytes(_nifti_bytes(np.ones((30, 30, 30), np.uint8))[:5000]),
+                "cannot be read as nii"),
+    "text.nrrd": (lambda p: p.write_text("NRRD0004\ntype: what\n\n"), "cannot be read as nrrd"),
+    "strings.npy": (lambda p: np.save(p, np.full((4, 4, 4), "x")), "a mask holds numbers"),
+    "notiff.tif": (lambda p: p.write_bytes(b"II*\x00garbage"), "cannot be read as tif"),
+    "bad.mha": (lambda p: p.write_text("x"), "is not a volume this reader knows"),
+}
+
+
+def _huge_npy_header() -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    side = int(round(MAX_VOXELS ** (1 / 3))) + 2
+    np.lib.format.write_array_header_1_0(buf, {"descr": "|u1", "fortran_order": False,
+                                               "shape": (side, side, side)})
+    return buf.getvalue() + b"\x00" * 64  # and nowhere near that many voxels
+
+
+@pytest.mark.parametrize("name", sorted(BAD_VOLUMES))
+def test_bad_volumes_are_clear_errors(tmp_path, name):
+    make, expected = BAD_VOLUMES[name]
+    path = tmp_path / name
+    make(path)
+    with pytest.raises(SceneError) as info:
+        volume_spec(path, ([1, 1, 1], [2, 2, 2]), spacing=[1, 1, 1])
+    assert expected in str(info.value) and "vessel." in str(info.value)
+
+
+def test_npy_needs_spacing(tmp_path):
+    path = write(tmp_path, "npy", cylinder_mask())
+    with pytest.raises(SceneError, match="vessel.spacing: a .npy volume needs spacing"):
+        parse_scene({"vessel": {"kind": "volume", "file": str(path)}})
+
+
+def test_a_bad_volume_exits_2_and_writes_nothing(cli, tmp_path):
+    path = tmp_path / "empty.npy"
+    np.save(path, np.zeros((8, 8, 8), np.uint8))
+    scene = tmp_path / "v.yaml"
+    scene.write_text("vessel: {kind: volume, file: empty.npy, spacing: [1, 1, 1]}\n")
+    out = tmp_path / "out"
+    res = cli("plan", "--vessel", str(scene), "--out", str(out))
+    assert res.exit_code == 2
+    assert "the mask is empty" in res.stderr and "Traceback" not in res.output
+    assert not out.exists()
+
+
+def test_a_closed_mesh_takes_its_endpoints_from_the_command_line(cli, tmp_path):
+    import trimesh
+
+    tube = trimesh.creation.cylinder(radius=10.0, height=80.0, sections=48)
+    tube.apply_translation([0.0, 0.0, 40.0])
+    tube.export(tmp_path / "tube.stl")
+    scene = tmp_path / "tube.yaml"
+    scene.write_text("vessel: {kind: mesh, file: tube.stl}\n")
+    res = cli("shortest-path", "--vessel", str(scene), "--start", "0,0,2", "--target",
+              "3,-2,78", "--json")
+    assert res.exit_code == 0, res.output
+    assert json.loads(res.stdout)["target"] == [3.0, -2.0, 78.0]
+    for command in ("shortest-path", "scene"):  # no endpoints at all: the centreline's ends
+        res = cli(command, "--vessel", str(scene), "--json")
+        assert res.exit_code == 0, res.output
+        out = json.loads(res.stdout)
+        assert abs(out["target"][2] - out["start"][2]) > 50
