@@ -59,7 +59,7 @@ def _node(index, values, i, j, k):
 
 
 @njit(cache=True, inline="always")
-def fine_trilinear(fine_lo, fine_inv_h, fine_index, fine_values, x, y, z):
+def _fine_trilinear(fine_lo, fine_inv_h, fine_index, fine_values, x, y, z):
     """Trilinear interpolation on the kept blocks of a two-level field, a; NaN where the
     point's grid cell has a corner in a block that is not kept (or lies off the grid)."""
     fx = (x - fine_lo[0]) * fine_inv_h
@@ -107,7 +107,17 @@ def field_value(field_lo, field_inv_h, field_dims, field_values, fine_lo, fine_i
     ±``fine_reach`` (every point off the kept blocks is at least that far from the surface)."""
     if fine_index.shape[0] == 0:
         return trilinear(field_lo, field_inv_h, field_dims, field_values, x, y, z)
-    v = fine_trilinear(fine_lo, fine_inv_h, fine_index, fine_values, x, y, z)
+    return two_level_value(field_lo, field_inv_h, field_dims, field_values, fine_lo,
+                           fine_inv_h, fine_index, fine_values, fine_reach, x, y, z)
+
+
+@njit(cache=True)
+def two_level_value(field_lo, field_inv_h, field_dims, field_values, fine_lo, fine_inv_h,
+                    fine_index, fine_values, fine_reach, x, y, z):
+    """:func:`field_value` of a two-level field. Called, not inlined: every kernel that tests
+    points holds :func:`field_value`, and numba types an inlined body again at each site
+    (inlined, this one doubled the first run's compile of a mesh vessel's plan)."""
+    v = _fine_trilinear(fine_lo, fine_inv_h, fine_index, fine_values, x, y, z)
     if v == v:  # not NaN
         return v
     c = trilinear(field_lo, field_inv_h, field_dims, field_values, x, y, z)
