@@ -223,6 +223,9 @@ def command(fn: Callable) -> Callable:
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
+        from microbot.quiet import announce_compiles
+
+        announce_compiles()
         try:
             return fn(*args, **kwargs)
         except MicrobotError as exc:

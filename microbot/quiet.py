@@ -2,9 +2,11 @@
 compiles the kernels (only the first run after an install compiles; later runs load them from
 numba's cache).
 
-:func:`install` runs when the package is imported, before any kernel can compile. The compile
-notice goes to stderr, once per process, only when stderr is a terminal and the command was not
-asked for ``--json`` (a script that reads stdout sees nothing on stderr either).
+:func:`hide_library_warnings` runs when the package is imported and imports nothing;
+:func:`announce_compiles` runs when a command starts (``microbot.common.command``), before
+any kernel can compile, so ``--help`` never imports numba. The notice goes to stderr, once per
+process, only when stderr is a terminal and the command was not asked for ``--json`` (a script
+that reads stdout sees nothing on stderr either).
 """
 
 from __future__ import annotations
@@ -15,42 +17,42 @@ import warnings
 #: The line shown while the kernels compile.
 COMPILE_NOTICE = ("compiling microbot's kernels (numba; first run after an install only, "
                   "cached for later runs)…")
+#: Packages whose warnings are theirs to fix, not the user's (numba's internal pedantic IR
+#: checks ask the user to report numba's own code to numba).
+LIBRARIES = ("numba", "llvmlite", "torch", "trimesh", "skimage", "nibabel", "nrrd", "tifffile",
+             "scipy", "numpy", "gymnasium", "plotly", "matplotlib", "networkx", "pydantic",
+             "typer", "safetensors", "manifold3d")
 
-_shown = False
+_state = {"listening": False, "shown": False}
+
+
+def hide_library_warnings() -> None:
+    """Ignore warnings raised from the :data:`LIBRARIES`' own modules (the CLI's process
+    only: the package is the command line)."""
+    for module in LIBRARIES:
+        warnings.filterwarnings("ignore", module=module)
 
 
 def _wants_notice() -> bool:
     return "--json" not in sys.argv[1:] and sys.stderr is not None and sys.stderr.isatty()
 
 
-def _on_compile() -> None:
-    global _shown
-    if _shown:
+def announce_compiles() -> None:
+    """From now on, print :data:`COMPILE_NOTICE` when numba first compiles a kernel."""
+    if _state["listening"]:
         return
-    _shown = True
-    if _wants_notice():
-        from microbot.common import err
-
-        err.print(COMPILE_NOTICE, style="dim")
-
-
-def install() -> None:
-    """Hide third-party warnings (numba's internal pedantic checks among them: they ask the
-    user to report numba's own IR to numba) and announce the first kernel compile."""
-    # Only warnings raised from other packages' code: microbot's own never use the module.
-    for module in ("numba", "llvmlite", "torch", "trimesh", "skimage", "nibabel", "nrrd",
-                   "tifffile", "scipy", "numpy", "gymnasium", "plotly", "matplotlib",
-                   "networkx", "pydantic", "typer", "safetensors", "manifold3d"):
-        warnings.filterwarnings("ignore", module=module)
-    try:
-        from numba.core import errors, event
-    except ImportError:  # pragma: no cover - numba is a dependency
-        return
-    warnings.filterwarnings("ignore", category=errors.NumbaWarning)
+    _state["listening"] = True
+    from numba.core import event
 
     class Listener(event.Listener):
         def on_start(self, ev) -> None:
-            _on_compile()
+            if _state["shown"]:
+                return
+            _state["shown"] = True
+            if _wants_notice():
+                from microbot.common import err
+
+                err.print(COMPILE_NOTICE, style="dim")
 
         def on_end(self, ev) -> None:
             pass

@@ -2,7 +2,9 @@
 
 The fixtures in tests/data were written by VTK 9.7 itself (vtkXMLPolyDataWriter in every data
 mode and vtkPolyDataWriter in file versions 4.2 and 5.1, ASCII and binary), so the reader is
-checked against the format's own writer, not against a writer of ours."""
+checked against the format's own writer, not against a writer of ours. Each holds the bundled
+bifurcation as three polylines whose branches start with a point of their own radius at the
+junction, and a second point array besides the radius."""
 
 from __future__ import annotations
 
@@ -27,7 +29,9 @@ def _network(path) -> tuple:
 
 
 def test_the_vtk_fixtures_are_all_there():
-    assert len(VTK_FILES) == 9
+    # XML: ascii, binary (raw, zlib), appended (raw, base64, each raw or zlib); legacy: 4.2 and
+    # 5.1, ascii and binary, and one with VTK 9's METADATA blocks inside FIELD.
+    assert len(VTK_FILES) == 12
 
 
 @pytest.mark.parametrize("name", VTK_FILES + ["bifurcation.tre"])
@@ -113,11 +117,38 @@ def test_bad_centreline_files_name_the_file_and_line(tmp_path, name):
     assert expected in message
 
 
-def test_truncated_binary_vtp_is_a_clear_error(tmp_path):
-    data = (DATA / "bifurcation-appended-raw.vtp").read_bytes()
+@pytest.mark.parametrize("name", ["bifurcation-appended-raw.vtp",
+                                  "bifurcation-appended-raw-zlib.vtp",
+                                  "bifurcation-appended-base64-zlib.vtp"])
+def test_truncated_binary_vtp_is_a_clear_error(tmp_path, name):
+    data = (DATA / name).read_bytes()
+    start = data.find(b"_", data.find(b"<AppendedData")) + 1
+    end = data.rfind(b"</AppendedData>")
+    half = start + (end - start) // 2
     f = tmp_path / "cut.vtp"
-    f.write_bytes(data[: len(data) - 200])
-    with pytest.raises(SceneError, match="vessel.file: .*cut.vtp"):
+    for cut in (data[:half] + data[end:], data[:len(data) - 200]):  # the payload; the tag
+        f.write_bytes(cut)
+        with pytest.raises(SceneError, match=r"vessel.file: .*cut.vtp: .*(decoded|malformed|no)"):
+            read_centreline_file(f)
+
+
+def test_offsets_that_do_not_start_at_zero_are_refused(tmp_path):
+    text = (DATA / "bifurcation-ascii.vtk").read_text().replace("0 2 4 6", "1 2 4 6", 1)
+    f = tmp_path / "shifted.vtk"
+    f.write_text(text)
+    with pytest.raises(SceneError, match="OFFSETS must start at 0"):
+        read_centreline_file(f)
+
+
+def test_tre_headers_without_ids_or_dims_are_read_or_refused_cleanly(tmp_path):
+    f = tmp_path / "ids.tre"  # the second tube has no ID: it is nobody's parent, and no clash
+    f.write_text("ObjectType = Tube\nID = -2\nNPoints = 2\nPoints =\n0 0 0 5\n0 0 50 5\n"
+                 "ObjectType = Tube\nParentID = -2\nNPoints = 2\nPoints =\n0 0 50 4\n20 0 80 4\n")
+    nodes, edges = read_centreline_file(f)
+    assert len(nodes) == 3 and len(edges) == 2
+    f = tmp_path / "dims.tre"
+    f.write_text("ObjectType = Tube\nNDims =\nNPoints = 2\nPoints =\n0 0 0 5\n0 0 50 5\n")
+    with pytest.raises(SceneError, match=r"line 2: only 3-D tubes are read \(NDims = ''\)"):
         read_centreline_file(f)
 
 

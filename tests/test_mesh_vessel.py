@@ -98,10 +98,10 @@ def test_cylinder_field_matches_straight_vessel(fields, name):
 
 @pytest.mark.parametrize("name", ["open", "closed"])
 def test_a_two_level_field_keeps_the_bound(fields, name):
-    # A coarse grid of 2 a refined by fine blocks of 0.3 a near the wall: the field of an
-    # organ-sized surface, whose one grid would not fit.
+    # A coarse grid of 1.8 a (the coarsest allowed) refined by fine blocks of 0.3 a near the
+    # wall: the field of an organ-sized surface, whose one grid would not fit.
     vm, one = fields[name]
-    two = cf.refine(build_clearance_field(vm, 2.0), vm)
+    two = cf.refine(build_clearance_field(vm, cf.COARSE_MAX_SPACING), vm)
     assert two.two_level and two.fine_values.shape[1:] == (8, 8, 8)
     points = near_surface_points(10_000, seed=1)
     exact = straight_clearance(points)

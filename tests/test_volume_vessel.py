@@ -97,6 +97,30 @@ def test_the_route_equals_the_straight_vessels(cli, tmp_path):
     assert out["length"] == pytest.approx(json.loads(ref.stdout)["length"], rel=0.01)
 
 
+@pytest.mark.parametrize("fmt", ["nii.gz", "nrrd", "tif"])
+def test_each_axis_takes_its_own_voxel_size(tmp_path, fmt):
+    # An asymmetric box of lumen (4 x 6 x 10 voxels, zeros round it) with voxels of
+    # 0.5 x 1 x 2: each header's placement must land each axis where it belongs.
+    mask = np.zeros((12, 14, 18), dtype=np.uint8)
+    mask[4:8, 4:10, 4:14] = 1
+    scene = volume_spec(write(tmp_path, fmt, mask, spacing=(0.5, 1.0, 2.0)),
+                        ([3.0, 7.0, 17.0], [3.0, 7.0, 19.0]))
+    lo, hi = read_volume(scene.vessel).mesh.bounds
+    # The iso-surface passes half a voxel beyond the outermost lumen voxel centres.
+    assert lo == pytest.approx([3.5 * 0.5, 3.5, 3.5 * 2.0]) and \
+        hi == pytest.approx([7.5 * 0.5, 9.5, 13.5 * 2.0])
+
+
+def test_a_tiff_without_imagej_metadata_has_unit_voxels(tmp_path):
+    import tifffile
+
+    mask = cylinder_mask()
+    path = tmp_path / "plain.tif"  # 72 dpi: a print resolution, not a voxel size
+    tifffile.imwrite(path, np.ascontiguousarray(mask.transpose(2, 1, 0)), resolution=(72, 72))
+    lumen = read_volume(volume_spec(path).vessel)
+    assert lumen.mesh.volume == pytest.approx(mask.sum(), rel=2e-3)
+
+
 def test_header_spacing_scale_and_the_spacing_key(tmp_path):
     mask = cylinder_mask()
     path = write(tmp_path, "nii.gz", mask, spacing=(0.5, 0.5, 2.0))
@@ -122,6 +146,10 @@ def test_label_threshold_and_component(tmp_path):
                       '{"component": "all"}': 2800}
     with pytest.raises(SceneError, match="vessel.component: the mask has 2 26-connected"):
         volume_spec(path, blobs, component=3)
+    ranked = volume_spec(path, blobs, component=2)
+    assert parse_scene(ranked.as_yaml()) == ranked  # a rank reads back as it was written
+    with pytest.raises(SceneError, match=r"vessel.smooth: must lie in 0..10 voxels"):
+        volume_spec(path, blobs, smooth=50)
     with pytest.raises(SceneError, match="vessel.threshold: give label"):
         volume_spec(path, blobs, label=1, threshold=1)
 
@@ -144,6 +172,17 @@ def test_a_closed_volume_defaults_to_its_centreline_ends(tmp_path):
     assert v.inside(np.stack([start, target]), 1.0).all()
     assert abs(target[2] - start[2]) > 60  # the skeleton's two ends, near either rounded end
     assert np.allclose(start[:2], 20.0, atol=1.5) and np.allclose(target[:2], 20.0, atol=1.5)
+
+
+def test_cut_ends_that_no_lumen_joins_are_refused_as_defaults(tmp_path):
+    tube = cylinder_mask()[:, :, :40]
+    mask = np.zeros((33, 80, 40), dtype=np.uint8)  # two tubes, each leaving one side of the box
+    mask[:, :33, :36] = tube[:, :, :36]
+    mask[:, 47:, 4:] = tube[:, :, 4:]
+    path = tmp_path / "apart.npy"
+    np.save(path, mask)
+    with pytest.raises(SceneError, match="no two of the vessel's cut ends are joined"):
+        volume_spec(path, component="all")
 
 
 def test_the_bundled_volume_is_the_bifurcation():

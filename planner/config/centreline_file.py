@@ -233,10 +233,11 @@ def _read_tre(text: str, p: Path):
         rows.extend(tube["rows"])
         numbers.extend(tube["numbers"])
         pairs.extend((start + i, start + i + 1) for i in range(len(tube["rows"]) - 1))
-        ident = tube["keys"].get("id", (str(-1 - t), tube["line"]))[0].strip()
-        if ident in by_id:
-            raise fail(p, f"tube ID {ident} is given twice", tube["keys"]["id"][1])
-        by_id[ident] = t
+        if "id" in tube["keys"]:
+            ident, line = tube["keys"]["id"][0].strip(), tube["keys"]["id"][1]
+            if ident in by_id:
+                raise fail(p, f"tube ID {ident} is given twice", line)
+            by_id[ident] = t
     if len(rows) > MAX_POINTS:
         raise fail(p, f"holds more than {MAX_POINTS:,} points")
     pts = np.asarray(rows, dtype=float)
@@ -278,9 +279,10 @@ def _tre_points(tube: dict, lines: list, k: int, p: Path) -> int:
     if count > MAX_POINTS:
         raise fail(p, f"NPoints = {count:,} is more than the {MAX_POINTS:,} points read",
                    count_line)
-    ndims = int(_floats(keys.get("ndims", ("3", 0))[0].split(), p, k, "NDims")[0])
-    if ndims != 3:
-        raise fail(p, f"only 3-D tubes are read (NDims = {ndims})", keys["ndims"][1])
+    ndims_text, ndims_line = keys.get("ndims", ("3", 0))
+    if ndims_text.strip() != "3":
+        raise fail(p, f"only 3-D tubes are read (NDims = {ndims_text.strip()!r})",
+                   ndims_line or None)
     names = keys.get("pointdim", ("x y z r", 0))[0].lower().split()
     try:
         cols = [names.index(c) for c in ("x", "y", "z")] + [names.index(

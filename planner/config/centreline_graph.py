@@ -96,6 +96,10 @@ class CentrelineGraph:
             total[a] = np.where(np.isfinite(along), along, -1.0)
         np.fill_diagonal(total, -1.0)
         a, b = np.unravel_index(int(np.argmax(total)), total.shape)
+        if total[a, b] <= 0.0:
+            raise SceneError("start: no two of the vessel's cut ends are joined by its lumen "
+                             "(component: all keeps parts that do not meet?); give start and "
+                             "target")
         return (int(a), int(b)) if a < b else (int(b), int(a))
 
     def default_endpoints(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -183,7 +187,8 @@ def centreline_graph(mask: np.ndarray, affine: np.ndarray, at_border: np.ndarray
     half_diagonal = 0.5 * float(np.linalg.norm(voxel))
     keep = radius - half_diagonal >= inset
     shape = np.asarray(mask.shape)
-    for axis in range(3):  # the cut planes lie through the outermost voxel centres
+    for axis in range(3):  # the cut planes lie half a voxel past the outermost voxel centres
+        # (measured from the centres: half a voxel to spare)
         for side, plane in ((0, 0), (1, shape[axis] - 1)):
             if at_border[axis, side]:
                 keep &= np.abs(ijk[:, axis] - plane) * voxel[axis] >= inset + half_diagonal
@@ -218,8 +223,19 @@ def _neighbour_pairs(ijk: np.ndarray, shape: np.ndarray) -> np.ndarray:
 def surface_centreline(vessel) -> CentrelineGraph:
     """The centreline graph of a volume vessel (its mask) or a mesh vessel (voxelised), from
     the cache beside the file when one is there (:mod:`planner.util.cache`, keyed by the
-    surface's content hash)."""
-    return _surface_centreline(vessel)
+    surface's content hash, as the in-process cache is: an edited file is a new surface)."""
+    surface = vessel_surface(vessel)
+    key = (surface.sha256, float(surface.scale), str(vessel.kind))
+    graph = _GRAPHS.get(key)
+    if graph is None:
+        graph = _build_or_load(vessel, surface)
+        _GRAPHS[key] = graph
+        while len(_GRAPHS) > 8:
+            _GRAPHS.pop(next(iter(_GRAPHS)))
+    return graph
+
+
+_GRAPHS: dict = {}
 
 
 #: Bumped whenever the graph's construction changes, so old cache files are rebuilt.
@@ -227,9 +243,7 @@ FORMAT_VERSION = 1
 _ARRAYS = ("points", "radius", "edges", "inset_ok")
 
 
-@functools.lru_cache(maxsize=8)
-def _surface_centreline(vessel) -> CentrelineGraph:
-    surface = vessel_surface(vessel)
+def _build_or_load(vessel, surface) -> CentrelineGraph:
     name = f"{surface.path.stem}-{surface.sha256[:16]}-centreline.npz"
     meta = np.array([f"v{FORMAT_VERSION}", surface.sha256, repr(float(surface.scale)),
                      repr(float(END_INSET))])

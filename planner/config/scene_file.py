@@ -87,7 +87,9 @@ def _list(value: Any) -> Any:
 
 
 def _component(value: Any) -> str:
-    if isinstance(value, str) and value in ("largest", "all"):
+    # A rank is kept as its digits (the spec's field is a str), and read back from them.
+    if isinstance(value, str) and (value in ("largest", "all") or
+                                   (value.isdigit() and int(value) >= 1)):
         return value
     if isinstance(value, bool) or not isinstance(value, int) or value < 1:
         raise ValueError(f"expected largest, all or a rank 1, 2, ... (1 = the largest part), "

@@ -145,6 +145,10 @@ class VesselSpec:
             if self.edges is not None:
                 object.__setattr__(self, "edges", tuple(
                     (int(e[0]), int(e[1])) + tuple(float(r) for r in e[2:]) for e in self.edges))
+            if self.spacing is not None:
+                object.__setattr__(self, "spacing", tuple(float(v) for v in self.spacing))
+            if not isinstance(self.component, str):
+                object.__setattr__(self, "component", str(self.component))
         except (TypeError, ValueError, IndexError):
             pass  # left as given: the scene reader's checks say what is wrong
 

@@ -17,6 +17,10 @@ from planner.config.tree import MAX_GENERATIONS, MURRAY_RATIO, tree_network
 from planner.config.volume_file import read_volume
 from planner.errors import SceneError
 
+#: Largest Gaussian σ of a volume's ``smooth``, voxels (a wider one blurs away vessels of a few
+#: voxels and takes minutes on a big image: more likely a typo than a wish).
+MAX_SMOOTH = 10.0
+
 
 def positive(name: str, value: Optional[float]) -> None:
     if value is not None and value <= 0:
@@ -182,8 +186,8 @@ def _resolve_volume(given: dict, base: Optional[Path]) -> VesselSpec:
         for axis, value in zip("xyz", given["spacing"]):
             positive(f"vessel.spacing ({axis})", value)
     smooth = given.get("smooth", VesselSpec.smooth)
-    if smooth < 0:
-        raise SceneError(f"vessel.smooth: must be >= 0 voxels (got {smooth:g})")
+    if not 0 <= smooth <= MAX_SMOOTH:
+        raise SceneError(f"vessel.smooth: must lie in 0..{MAX_SMOOTH:g} voxels (got {smooth:g})")
     fields = {k: given[k] for k in ("label", "threshold", "spacing", "component", "smooth")
               if k in given}
     spec = VesselSpec(kind=VesselKind.VOLUME.value, file=str(_vessel_path(given, base)),

@@ -5,8 +5,8 @@ volume vessels).
 
 1. **read** the image: ``.nii``/``.nii.gz`` (nibabel), ``.nrrd`` (pynrrd), ``.tif``/``.tiff``
    stacks (tifffile; pages are z) or ``.npy`` (axes x, y, z). The header places voxel
-   (i, j, k): NIfTI's affine, NRRD's space directions and origin, a TIFF's ImageJ spacing and
-   resolution tags; ``spacing`` (header units, required for ``.npy``) instead puts voxel
+   (i, j, k): NIfTI's affine, NRRD's space directions and origin, an ImageJ TIFF's spacing and
+   resolution tags (any other TIFF's voxels are 1 x 1 x 1); ``spacing`` (header units, required for ``.npy``) instead puts voxel
    (i, j, k) at (i sx, j sy, k sz). Coordinates are then multiplied by ``scale`` (a per header
    unit). The header's voxel count is checked against :data:`MAX_VOXELS` before any voxel is
    read;
@@ -50,6 +50,9 @@ MAX_VOXELS = 512 ** 3
 CACHE_SIZE = 4
 #: Voxels along each side of a block of :meth:`VolumeLumen.part_boxes`.
 PART_BLOCK = 16
+#: Bumped whenever the mask-to-surface steps change: it is part of the surface's content hash,
+#: which keys the clearance field's and the centreline graph's caches.
+READER_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -72,8 +75,8 @@ class VolumeLumen:
         Lumen voxels kept.
     margin : int
         Voxels beyond the kept voxels that the lumen may reach: one for a binary mask (the
-        iso-surface passes half a voxel out, a cut end half a voxel more), more after
-        smoothing (1 + ceil(2 σ)).
+        iso-surface passes half a voxel out, a cut end half a voxel more), 1 + ceil(3 σ)
+        after smoothing.
     """
 
     mask: np.ndarray
@@ -160,7 +163,7 @@ def read_volume(spec) -> VolumeLumen:
     mask.flags.writeable = False
     affine.flags.writeable = False
     lumen = VolumeLumen(mask=mask, affine=affine, at_border=at_border, mesh=mesh,
-                        voxels=int(mask.sum()), margin=1 + int(np.ceil(2.0 * spec.smooth)))
+                        voxels=int(mask.sum()), margin=_margin(spec.smooth))
     _CACHE[key] = lumen
     while len(_CACHE) > CACHE_SIZE:
         _CACHE.popitem(last=False)
@@ -172,7 +175,7 @@ def _digest(p: Path, params: tuple) -> str:
     with open(p, "rb") as f:
         for block in iter(lambda: f.read(1 << 22), b""):
             h.update(block)
-    h.update(repr(("volume",) + params[1:]).encode())
+    h.update(repr(("volume", READER_VERSION) + params[1:]).encode())
     return h.hexdigest()
 
 
@@ -276,7 +279,13 @@ def _nrrd_affine(header: dict) -> np.ndarray:
 
 
 def _tiff_affine(tif) -> np.ndarray:
+    """An ImageJ stack's voxel size (resolution tags for x and y, its ``spacing`` for z, in
+    its ``unit``); any other TIFF's resolution tags are a print resolution (72 dpi), not a
+    voxel size, so it gets 1 x 1 x 1 and ``spacing`` should be given."""
     spacing = [1.0, 1.0, 1.0]
+    meta = tif.imagej_metadata
+    if not meta:
+        return _spacing_affine(spacing)
     page = tif.pages[0]
     for axis, tag in ((0, "XResolution"), (1, "YResolution")):
         value = page.tags.get(tag)
@@ -284,7 +293,6 @@ def _tiff_affine(tif) -> np.ndarray:
             num, den = value.value
             if num > 0 and den > 0:
                 spacing[axis] = den / num
-    meta = tif.imagej_metadata or {}
     if meta.get("spacing"):
         spacing[2] = float(meta["spacing"])
     return _spacing_affine(spacing)
@@ -322,7 +330,7 @@ def _select(p: Path, image: np.ndarray, spec) -> tuple[np.ndarray, np.ndarray, n
         keep = int(np.argsort(-sizes, kind="stable")[rank - 1]) + 1
         mask = labels == keep
         del labels
-    margin = 1 + int(np.ceil(3.0 * float(spec.smooth)))
+    margin = _margin(spec.smooth)
     where = np.argwhere(mask)
     first, last = where.min(axis=0), where.max(axis=0)
     # The lumen runs out of the image where it holds a voxel of the image's outermost slice.
@@ -331,6 +339,13 @@ def _select(p: Path, image: np.ndarray, spec) -> tuple[np.ndarray, np.ndarray, n
     hi = np.minimum(last + margin + 1, mask.shape)
     cropped = np.ascontiguousarray(mask[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]])
     return cropped, lo.astype(float), at_border
+
+
+def _margin(sigma: float) -> int:
+    """Voxels past the mask that the lumen may reach: the iso-surface passes half a voxel out
+    of a binary mask (a cut end half a voxel more), and a Gaussian of σ spreads the mask by up
+    to ~3 σ."""
+    return 1 + int(np.ceil(3.0 * float(sigma)))
 
 
 def _smoothed(mask: np.ndarray, sigma: float) -> np.ndarray:

@@ -70,9 +70,11 @@ def read_polydata(data: bytes, p: Path):
 
 
 def _lines_from(offsets: np.ndarray, connectivity: np.ndarray, p: Path) -> list:
+    """The lines of an (end) ``offsets`` array into ``connectivity``: line k is
+    ``connectivity[offsets[k - 1]:offsets[k]]`` (from 0 for the first)."""
     offsets = np.asarray(offsets, dtype=np.int64)
-    if offsets.size and (np.diff(offsets) < 0).any() or (offsets.size and
-                                                          offsets[-1] > len(connectivity)):
+    if offsets.size and (offsets[0] < 0 or (np.diff(offsets) < 0).any()
+                         or offsets[-1] > len(connectivity)):
         raise _fail(p, "its line offsets do not fit its connectivity array")
     starts = np.concatenate([[0], offsets[:-1]]) if offsets.size else offsets
     return [np.asarray(connectivity[a:b], dtype=np.int64) for a, b in zip(starts, offsets)]
@@ -114,9 +116,10 @@ def _read_xml(data: bytes, p: Path):
     points = piece.find("./Points/DataArray")
     if points is None:
         raise _fail(p, "has no Points")
-    xyz = array(points).reshape(-1, 3) if array(points).size % 3 == 0 else None
-    if xyz is None:
+    xyz = array(points)
+    if xyz.size % 3:
         raise _fail(p, "its Points array is not a list of 3-vectors")
+    xyz = xyz.reshape(-1, 3)
     radius = None
     for wanted in RADIUS_NAMES:
         for node in piece.findall("./PointData/DataArray"):
@@ -172,11 +175,15 @@ def _binary_block(raw: bytes, header: str, order: str, zipped: bool, dtype: np.d
             decoded = base64.b64decode(raw)
         else:
             decoded = raw
+        if len(decoded) < h.itemsize:
+            raise ValueError("the data ends before its size")
         n = int(np.frombuffer(decoded[:h.itemsize], dtype=h)[0])
         body = decoded[h.itemsize:h.itemsize + n]
         if len(body) != n:
             raise ValueError(f"{n} bytes promised, {len(body)} present")
         return np.frombuffer(body, dtype=dtype).copy()
+    if len(raw) < h.itemsize:
+        raise ValueError("the data ends before its block header")
     if base64_text:
         first, _ = take(h.itemsize)
         blocks = int(np.frombuffer(first, dtype=h)[0])
@@ -186,7 +193,11 @@ def _binary_block(raw: bytes, header: str, order: str, zipped: bool, dtype: np.d
         blocks = int(np.frombuffer(raw[:h.itemsize], dtype=h)[0])
         head = raw[:(3 + blocks) * h.itemsize]
         body = raw[(3 + blocks) * h.itemsize:]
+    if len(head) < (3 + blocks) * h.itemsize:
+        raise ValueError("the block header is cut short")
     sizes = np.frombuffer(head, dtype=h)[3:3 + blocks].astype(np.int64)
+    if int(sizes.sum()) > len(body):
+        raise ValueError(f"{int(sizes.sum())} compressed bytes promised, {len(body)} present")
     out, at = [], 0
     for size in sizes:
         out.append(zlib.decompress(body[at:at + size]))
@@ -300,12 +311,23 @@ def _read_legacy(data: bytes, p: Path):
                     radius = values.reshape(-1, comps)[:, 0]
             elif key == "FIELD":
                 for _ in range(int(words[2])):
-                    name, comps, count, kind = cursor.line().split()[:4]
+                    head = cursor.line().split()
+                    while head and head[0].upper() == "METADATA":  # VTK 9, after an array
+                        cursor.skip_block()
+                        head = cursor.line().split()
+                    name, comps, count, kind = head[:4]
                     values = cursor.values(int(comps) * int(count), kind)
                     if section == "POINT_DATA" and name.lower() in RADIUS_NAMES and radius is None:
                         radius = values.reshape(-1, int(comps))[:, 0]
             elif key in ("VECTORS", "NORMALS"):
                 cursor.values(3 * tuples, words[2])
+            elif key == "TENSORS":
+                cursor.values(9 * tuples, words[2])
+            elif key == "TEXTURE_COORDINATES":
+                cursor.values(int(words[2]) * tuples, words[3])
+            elif key == "COLOR_SCALARS":  # bytes in a binary file, floats in an ASCII one
+                cursor.values(int(words[2]) * tuples,
+                              "unsigned_char" if cursor.binary else "float")
             elif key == "METADATA":  # VTK 9's array metadata: up to the next blank line
                 cursor.skip_block()
             else:
@@ -323,6 +345,8 @@ def _legacy_cells(cursor: _Cursor, count: int, size: int, p: Path) -> list:
     head = cursor.line().split()
     if head and head[0].upper() == "OFFSETS":
         offsets = cursor.values(count, head[1])
+        if count == 0 or offsets[0] != 0:
+            raise _fail(p, "its OFFSETS must start at 0")
         conn_head = cursor.line().split()
         if not conn_head or conn_head[0].upper() != "CONNECTIVITY":
             raise _fail(p, "expected CONNECTIVITY after OFFSETS")

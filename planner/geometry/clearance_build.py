@@ -258,9 +258,10 @@ def parity_inside(V: np.ndarray, F: np.ndarray, lo: np.ndarray, h: float, dims) 
 
 @njit(cache=True, inline="always")
 def _slot(block_index, base, iu, iv, iw, u_ax, v_ax, m, stride_m):
-    """Where node (iu, iv, iw) (axes u_ax, v_ax, m) is stored: ``base + iw * stride_m`` on a
-    dense grid (``block_index`` empty), else its place in the blocks of
-    :data:`BLOCK` ³ nodes (``block_index[bi, bj, bk]`` the block, −1 when not kept: −1)."""
+    """Where node (iu, iv, iw) (along axes u_ax, v_ax, m) is stored: ``base + iw * stride_m``
+    on a dense grid (``block_index`` empty), else its place in the blocks of :data:`BLOCK` ³
+    nodes (block ``block_index[i >> 3, j >> 3, k >> 3]``), or −1 where that block is not
+    kept."""
     if block_index.shape[0] == 0:
         return base + iw * stride_m
     i = iu if u_ax == 0 else (iw if m == 0 else iv)

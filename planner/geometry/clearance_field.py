@@ -44,10 +44,11 @@ A mesh whose grid would exceed :data:`MAX_NODES` (an organ's vessels, a 256³ im
 :data:`COARSE_NODES` nodes, refined by blocks of 8³ nodes at the default h kept only where
 they come within :data:`FINE_REACH` (2.5 a) of the surface. There every node within the reach
 is exact, its sign from the nearest feature's pseudo-normal, so the bounds above hold
-unchanged near the 1 a decision; off the kept blocks (at least 2.5 a from the wall) the coarse
-value is used, pushed out to ±2.5 a. The coarse grid's sign is right there for coarse spacings
-up to ~2.9 a: its nodes near the surface are exact, and a 1-Lipschitz function interpolated
-over a cell of diagonal √3 h errs by less than √3 h / 2.
+unchanged near the 1 a decision; farther (kept nodes beyond the band, points off the kept
+blocks) the coarse value is used, pushed out to ±band or ±2.5 a. The coarse grid's sign is
+right there because its spacing is kept below 1.8 a: its nodes near the surface are exact, and
+a 1-Lipschitz function interpolated over a cell of diagonal √3 h errs by less than
+√3 h / 2 < 1.62 a.
 
 Cache: :func:`load_or_build` keeps the field in ``<mesh dir>/.microbot-cache/`` (else
 ``$XDG_CACHE_HOME/microbot`` or ``~/.cache/microbot``) under the file's content hash, so a
@@ -68,6 +69,7 @@ from planner.geometry import clearance_build as build
 from planner.geometry.clearance_far import far_distances
 from planner.geometry.clearance_fine import build_fine
 from planner.geometry.clearance_grid import OUTSIDE, default_band, field_value, trilinear
+from planner.errors import SceneError
 from planner.util.atomic import atomic_path
 from planner.util.cache import cache_dirs
 
@@ -75,10 +77,15 @@ from planner.util.cache import cache_dirs
 DEFAULT_SPACING = 0.3
 #: Largest one-level grid built (nodes); a bigger mesh gets a two-level field.
 MAX_NODES = 1 << 25
-#: Nodes of a two-level field's coarse grid, at most (its fine blocks hold the 1 a decision).
+#: Nodes of a two-level field's coarse grid, as a rule (its fine blocks hold the 1 a decision).
 COARSE_NODES = 1 << 23
-#: A two-level field keeps fine blocks over every point within this distance of the surface, a
-#: (the coarse grid's sign is right beyond it, for a coarse spacing up to ~2.9 a).
+#: Coarsest spacing of that grid, a: beyond the fine band (1.62 a) its sign must be right, and
+#: a 1-Lipschitz function interpolated over a cell errs by less than √3 h / 2 (< 1.62 for
+#: h < 1.87). A box that needs a coarser grid gets this one, up to COARSE_NODES_LIMIT nodes.
+COARSE_MAX_SPACING = 1.8
+#: Most coarse nodes built (512 MiB of float32); a bigger box is refused.
+COARSE_NODES_LIMIT = 1 << 27
+#: A two-level field keeps fine blocks over every point within this distance of the surface, a.
 FINE_REACH = 2.5
 #: Bumped whenever the construction changes, so old cache files are rebuilt.
 FORMAT_VERSION = 2
@@ -246,7 +253,14 @@ def plan_field(bounds, spacing: float = DEFAULT_SPACING) -> tuple[float, bool]:
     bounds = np.asarray(bounds, dtype=np.float64)
     if int(np.prod(_grid(bounds, float(spacing))[1])) <= MAX_NODES:
         return float(spacing), False
-    return field_spacing(bounds, spacing, COARSE_NODES), True
+    h = min(field_spacing(bounds, spacing, COARSE_NODES), COARSE_MAX_SPACING)
+    nodes = int(np.prod(_grid(bounds, h)[1]))
+    if nodes > COARSE_NODES_LIMIT:
+        size = " x ".join(f"{v:.4g}" for v in bounds[1] - bounds[0])
+        raise SceneError(f"vessel.file: the surface's box ({size} a) is too large for its "
+                         f"clearance field ({nodes:,} coarse nodes at {h:g} a, more than "
+                         f"{COARSE_NODES_LIMIT:,}); crop the vessel or lower vessel.scale")
+    return h, True
 
 
 # --- cache -----------------------------------------------------------------------------------

@@ -386,9 +386,9 @@ def feasible(world, x, y, z):
     """True when a robot centre at (x, y, z) keeps 1 a from the wall, the ends and every cell.
 
     Called, not inlined: compiled once per world family and linked into every kernel that
-    tests points (the lattice, the sensor, the smoothing), which cut the first run's compile
-    of a mesh vessel's plan from 70 s to 39 s for ~15 % more time per test (docs/method.md
-    §10). The simulator's substep loop, the hottest, inlines :func:`feasible_inline`.
+    tests points (the lattice, the sensor, the smoothing) instead of being typed again inside
+    each, for ~15 % more time per test (docs/method.md §10 has the compile times). The
+    simulator's substep loop, the hottest, inlines :func:`feasible_inline` (the same test).
     """
     return (inside_vessel(world, x, y, z, ROBOT_CLEARANCE)
             and not in_cells(world, x, y, z, True))

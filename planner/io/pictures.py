@@ -226,7 +226,8 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
     cb = fig.colorbar(sc, cax=fig.add_axes(RUN_COLORBAR))
     cb.set_label("time (τ)")
     # A figure title: the 3D axes may overhang the figure, and their own title with them.
-    fig.suptitle(title or f"{world.vessel.spec.describe()}: {result.controller} controller "
+    vessel = literal(world.vessel.spec.describe())
+    fig.suptitle(title or f"{vessel}: {result.controller} controller "
                  f"{'reached' if result.reached else 'did not reach'} the target"
                  + (cells_caption(len(world.cells), moving is not None)),
                  y=0.98)
@@ -245,6 +246,12 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
     ax2.set_title(f"{result.steps} steps, time ratio {ratio}, {result.collisions} collisions, "
                   f"{result.replans} re-plans", fontsize=10)
     save_figure(fig, path, tight=False)
+
+
+def literal(text: str) -> str:
+    """``text`` as matplotlib prints it literally: a ``$`` in a file name would otherwise open
+    mathtext (and an unbalanced one fail the whole picture)."""
+    return text.replace("$", r"\$")
 
 
 def cells_caption(n_cells: int, moving: bool) -> str:

@@ -85,7 +85,7 @@ def plot_survey(world, result, path, title: str = "") -> None:
     from matplotlib.colors import Normalize
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-    from planner.io.pictures import (RUN_COLORBAR, draw_world, equal_box, label_axes,
+    from planner.io.pictures import (RUN_COLORBAR, draw_world, equal_box, label_axes, literal,
                                      route_figure, side_view, view_points)
 
     rec = result.record.arrays()
@@ -159,7 +159,7 @@ def plot_survey(world, result, path, title: str = "") -> None:
     ratio = result.time_ratio
     ax2.set_title(f"coverage {100 * result.coverage:.1f} % in {result.time:.1f} τ"
                   + (f" ({ratio:.2f} × lower bound)" if ratio is not None else ""), fontsize=12)
-    vessel = world.vessel.spec.describe()
+    vessel = literal(world.vessel.spec.describe())
     fig.suptitle(title or f"Survey ({result.pattern}, {result.controller} controller): {vessel}, "
                  f"{len(world.cells)} cells, {result.visited}/{len(result.waypoints)} waypoints "
                  f"visited, {result.steps} steps", fontsize=13, x=0.5, y=0.985)
