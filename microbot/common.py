@@ -225,7 +225,7 @@ def command(fn: Callable) -> Callable:
     def wrapper(*args, **kwargs):
         from microbot.quiet import announce_compiles
 
-        announce_compiles()
+        announce_compiles(lambda line: err.print(line, style="dim"))
         try:
             return fn(*args, **kwargs)
         except MicrobotError as exc:

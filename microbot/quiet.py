@@ -37,8 +37,9 @@ def _wants_notice() -> bool:
     return "--json" not in sys.argv[1:] and sys.stderr is not None and sys.stderr.isatty()
 
 
-def announce_compiles() -> None:
-    """From now on, print :data:`COMPILE_NOTICE` when numba first compiles a kernel."""
+def announce_compiles(show) -> None:
+    """From now on, ``show(COMPILE_NOTICE)`` when numba first compiles a kernel (``show``
+    prints one line on stderr; :data:`COMPILE_NOTICE`)."""
     if _state["listening"]:
         return
     _state["listening"] = True
@@ -50,9 +51,7 @@ def announce_compiles() -> None:
                 return
             _state["shown"] = True
             if _wants_notice():
-                from microbot.common import err
-
-                err.print(COMPILE_NOTICE, style="dim")
+                show(COMPILE_NOTICE)
 
         def on_end(self, ev) -> None:
             pass
