@@ -144,13 +144,19 @@ class ClearanceField:
     def kernel_fields(self) -> dict:
         """The kernel fields, ready for ``WorldArrays(**..., **field.kernel_fields())``:
         ``field_lo`` (3,) f8, ``field_inv_h`` float, ``field_dims`` (3,) i8, ``field_values``,
-        then the fine part's ``fine_lo``, ``fine_inv_h``, ``fine_index``, ``fine_values`` and
-        ``fine_reach`` (:func:`.field_value` reads them)."""
-        return {"field_lo": np.ascontiguousarray(self.lo, dtype=np.float64),
-                "field_inv_h": float(self.inv_spacing),
-                "field_dims": self.dims,
-                "field_values": np.ascontiguousarray(self.values, dtype=np.float32),
-                "fine_lo": np.ascontiguousarray(self.fine_lo, dtype=np.float64),
+        and for a two-level field the fine part's ``fine_lo``, ``fine_inv_h``, ``fine_index``,
+        ``fine_values`` and ``fine_reach`` (its own struct family, see
+        :data:`planner.geometry.kernels.VESSEL_FAMILIES`)."""
+        fields = {"field_lo": np.ascontiguousarray(self.lo, dtype=np.float64),
+                  "field_inv_h": float(self.inv_spacing),
+                  "field_dims": self.dims,
+                  "field_values": np.ascontiguousarray(self.values, dtype=np.float32)}
+        if self.two_level:
+            fields.update(self._fine_fields())
+        return fields
+
+    def _fine_fields(self) -> dict:
+        return {"fine_lo": np.ascontiguousarray(self.fine_lo, dtype=np.float64),
                 "fine_inv_h": float(1.0 / self.fine_spacing),
                 "fine_index": np.ascontiguousarray(self.fine_index, dtype=np.int32),
                 "fine_values": np.ascontiguousarray(self.fine_values, dtype=np.float32),
@@ -160,7 +166,8 @@ class ClearanceField:
         """Interpolated clearance at points (P, 3) a → (P,) float64 a (:data:`OUTSIDE` off the
         grid)."""
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        return clearance_points(*self.kernel_fields().values(), pts)
+        args = {**self.kernel_fields(), **self._fine_fields()}  # empty blocks: one grid
+        return clearance_points(*args.values(), pts)
 
 
 def empty_kernel_fields() -> dict:

@@ -26,7 +26,7 @@ from numba.extending import overload
 
 from planner.config import VESSEL_KINDS, VesselKind
 from planner.geometry.bins import grid_bin
-from planner.geometry.clearance_grid import field_value
+from planner.geometry.clearance_grid import trilinear, two_level_value
 from planner.geometry.network_kernels import deepest_segment, inside_network
 from planner.geometry.rbc import (
     HALF_THICKNESS_PER_SCALE,
@@ -82,15 +82,20 @@ class SegmentArrays(NamedTuple):
 class FieldArrays(NamedTuple):
     """A mesh vessel's clearance field (:class:`~planner.geometry.clearance_field.ClearanceField`):
     signed distance to the surface (a, positive inside) at the grid nodes
-    ``field_lo + (i, j, k) / field_inv_h``, and a two-level field's fine blocks near the
-    surface (:func:`~planner.geometry.clearance_grid.field_value`); other kinds carry an empty
-    grid."""
+    ``field_lo + (i, j, k) / field_inv_h`` (a two-level field's coarse grid, whose fine blocks
+    are the :class:`FineFieldArrays`)."""
 
     field_lo: np.ndarray  # (3,) float64, a
     field_inv_h: float  # 1/a
     field_dims: np.ndarray  # (3,) int64
     field_values: np.ndarray  # (nx, ny, nz) float32, a
-    fine_lo: np.ndarray  # (3,) float64, a: a two-level field's fine blocks (else none)
+
+
+class FineFieldArrays(NamedTuple):
+    """A two-level clearance field's fine blocks near the surface
+    (:func:`~planner.geometry.clearance_grid.two_level_value`)."""
+
+    fine_lo: np.ndarray  # (3,) float64, a
     fine_inv_h: float  # 1/a
     fine_index: np.ndarray  # (nbx, nby, nbz) int32, -1: no block
     fine_values: np.ndarray  # (K, 8, 8, 8) float32, a
@@ -154,22 +159,32 @@ MeshVesselParams = flat_struct(
     ``KIND_MESH``) and the :class:`FieldArrays`.""",
     VesselParams, FieldArrays,
 )
-#: The three vessel struct families. Each is its own numba type, so every kernel is compiled
-#: once per family and a straight or curved vessel's kernels hold no network or mesh code:
-#: numba copies (increfs) every array of a struct at each inlined call, ~25 ns per array per
-#: point, so carrying the network's 13 arrays in every world made every point test ~3×
-#: slower (measured: 200 k feasibility tests on data/curved.yaml, 40 ms → 122 ms).
-VESSEL_FAMILIES = (VesselParams, NetworkVesselParams, MeshVesselParams)
+FineMeshVesselParams = flat_struct(
+    "FineMeshVesselParams", __name__,
+    """A mesh or volume vessel with a two-level clearance field: the :class:`MeshVesselParams`
+    fields, then the :class:`FineFieldArrays`.""",
+    VesselParams, FieldArrays, FineFieldArrays,
+)
+#: The vessel struct families. Each is its own numba type, so every kernel is compiled once per
+#: family (only for the families a run uses) and a straight or curved vessel's kernels hold no
+#: network or mesh code: numba copies (increfs) every array of a struct at each inlined call,
+#: ~25 ns per array per point, so carrying the network's 13 arrays in every world made every
+#: point test ~3× slower (measured: 200 k feasibility tests on data/curved.yaml, 40 ms →
+#: 122 ms). For the same reason a two-level field's blocks are a family of their own: in every
+#: mesh they cost 150 ns a point test (200 k tests on data/bifurcation-mesh.yaml 58 → 88 ms).
+VESSEL_FAMILIES = (VesselParams, NetworkVesselParams, MeshVesselParams, FineMeshVesselParams)
 
 
 def family_structs(name: str, module: str, doc: str, *parts) -> dict:
     """One :func:`flat_struct` per vessel family: the family's fields, then ``parts``.
 
     Returns ``{VesselParams: name, NetworkVesselParams: "Network" + name, MeshVesselParams:
-    "Mesh" + name}`` (the classes); the caller binds each at module level under its name so
-    that numba's cache and pickle find it. Build an instance with :func:`build_struct`.
+    "Mesh" + name, FineMeshVesselParams: "FineMesh" + name}`` (the classes); the caller binds
+    each at module level under its name so that numba's cache and pickle find it. Build an
+    instance with :func:`build_struct`.
     """
-    prefixes = {VesselParams: "", NetworkVesselParams: "Network", MeshVesselParams: "Mesh"}
+    prefixes = {VesselParams: "", NetworkVesselParams: "Network", MeshVesselParams: "Mesh",
+                FineMeshVesselParams: "FineMesh"}
     return {family: flat_struct(prefixes[family] + name, module, doc, family, *parts)
             for family in VESSEL_FAMILIES}
 
@@ -212,6 +227,7 @@ _WORLD_STRUCTS = family_structs(
 WorldArrays = _WORLD_STRUCTS[VesselParams]
 NetworkWorldArrays = _WORLD_STRUCTS[NetworkVesselParams]
 MeshWorldArrays = _WORLD_STRUCTS[MeshVesselParams]
+FineMeshWorldArrays = _WORLD_STRUCTS[FineMeshVesselParams]
 
 
 def world_arrays(vessel, **cells):
@@ -236,14 +252,28 @@ def section(vessel, z):
 # --- mesh clearance field -----------------------------------------------------------------
 
 
-@njit(cache=True, inline="always")
 def field_clearance(vessel, x, y, z):
     """A mesh vessel's clearance at (x, y, z): the interpolated signed distance to its surface,
-    a, positive inside (:func:`planner.geometry.clearance_grid.field_value`; a large negative
-    number outside the field's grid)."""
-    return field_value(vessel.field_lo, vessel.field_inv_h, vessel.field_dims,
-                       vessel.field_values, vessel.fine_lo, vessel.fine_inv_h,
-                       vessel.fine_index, vessel.fine_values, vessel.fine_reach, x, y, z)
+    a, positive inside (a large negative number outside the field's grid): the one grid's
+    :func:`~planner.geometry.clearance_grid.trilinear`, or a two-level field's
+    :func:`~planner.geometry.clearance_grid.two_level_value`. Compiled code only."""
+    raise TypeError("field_clearance runs in compiled code")
+
+
+@overload(field_clearance, inline="always")
+def _field_clearance_levels(vessel, x, y, z):
+    if "fine_index" in getattr(vessel, "fields", ()):
+        def two_level(vessel, x, y, z):
+            return two_level_value(vessel.field_lo, vessel.field_inv_h, vessel.field_dims,
+                                   vessel.field_values, vessel.fine_lo, vessel.fine_inv_h,
+                                   vessel.fine_index, vessel.fine_values, vessel.fine_reach,
+                                   x, y, z)
+        return two_level
+
+    def one_grid(vessel, x, y, z):
+        return trilinear(vessel.field_lo, vessel.field_inv_h, vessel.field_dims,
+                         vessel.field_values, x, y, z)
+    return one_grid
 
 
 def vessel_depth(vessel, x, y, z):

@@ -33,8 +33,8 @@ from planner.config.specs import SURFACE_KINDS
 from planner.config.surface import vessel_surface
 from planner.geometry import kernels, network_kernels
 from planner.geometry.clearance_field import load_or_build
-from planner.geometry.kernels import (KIND_CODES, KIND_MESH, KIND_NETWORK, MeshVesselParams,
-                                      NetworkVesselParams, VesselParams)
+from planner.geometry.kernels import (KIND_CODES, KIND_MESH, KIND_NETWORK, FineMeshVesselParams,
+                                      MeshVesselParams, NetworkVesselParams, VesselParams)
 from planner.geometry.network import NetworkGeometry, sample_lumen
 
 #: The clearance a robot centre keeps from the wall and the ends, a.
@@ -330,8 +330,9 @@ class Vessel:
             return NetworkVesselParams(kind=KIND_NETWORK, **scalars,
                                        **self.network.fields._asdict())
         if self.is_mesh:
-            return MeshVesselParams(kind=KIND_MESH, **scalars,
-                                    **self.clearance_field.kernel_fields())
+            field = self.clearance_field
+            family = FineMeshVesselParams if field.two_level else MeshVesselParams
+            return family(kind=KIND_MESH, **scalars, **field.kernel_fields())
         return VesselParams(kind=KIND_CODES[s.kind], **scalars)
 
 

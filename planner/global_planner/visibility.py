@@ -78,6 +78,7 @@ _CLEARANCE_STRUCTS = kernels.family_structs(
 ClearanceArrays = _CLEARANCE_STRUCTS[VesselParams]
 NetworkClearanceArrays = _CLEARANCE_STRUCTS[kernels.NetworkVesselParams]
 MeshClearanceArrays = _CLEARANCE_STRUCTS[kernels.MeshVesselParams]
+FineMeshClearanceArrays = _CLEARANCE_STRUCTS[kernels.FineMeshVesselParams]
 
 
 #: Lipschitz bound of a mesh vessel's trilinear clearance field: √3 for the interpolant of a
