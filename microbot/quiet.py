@@ -43,7 +43,11 @@ def announce_compiles(show) -> None:
     if _state["listening"]:
         return
     _state["listening"] = True
-    from numba.core import event
+    from numba.core import errors, event
+
+    # numba attributes some of its warnings to the kernel's own file (planner/...), so the
+    # module filter above misses them: ignore numba's own kinds as such.
+    warnings.filterwarnings("ignore", category=errors.NumbaWarning)
 
     class Listener(event.Listener):
         def on_start(self, ev) -> None:

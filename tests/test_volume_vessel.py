@@ -277,3 +277,63 @@ def test_a_closed_mesh_takes_its_endpoints_from_the_command_line(cli, tmp_path):
         assert res.exit_code == 0, res.output
         out = json.loads(res.stdout)
         assert abs(out["target"][2] - out["start"][2]) > 50
+
+
+def test_poiseuille_flow_in_a_voxelised_cylinder_is_the_parabola(tmp_path):
+    from planner.geometry.world import World
+    from planner.sim.dynamics import Simulator
+
+    path = write(tmp_path, "npy", cylinder_mask())
+    scene = parse_scene({"vessel": {"kind": "volume", "file": str(path), "spacing": [1, 1, 1]},
+                         "flow": {"kind": "poiseuille", "max_speed": 40}})
+    sim = Simulator(World.from_scene(scene), scene.robot, scene.flow)
+    radius = 11.84  # the iso-surface's (the mask's area is π 11.84²)
+    for z in (3.0, 50.0, 97.0):
+        rho = np.array([0.0, 3.0, 6.0, 9.0])
+        pts = np.column_stack([16 + rho, np.full(4, 16.0), np.full(4, z)])
+        u = sim.flow_velocity(pts)
+        assert np.abs(u[:, :2]).max() < 1e-6
+        np.testing.assert_allclose(u[:, 2], 40 * (1 - (rho / radius) ** 2), atol=1.5)
+    assert np.abs(sim.flow_velocity(np.array([[40.0, 40.0, 50.0]]))).max() == 0.0  # outside
+
+
+def test_poiseuille_flux_is_conserved_through_the_bifurcation():
+    from planner.geometry.world import World
+    from planner.sim.dynamics import Simulator
+
+    scene = parse_scene({**load_scene("bifurcation-volume").as_yaml(),
+                         "flow": {"kind": "poiseuille", "max_speed": 40},
+                         "rbc": {"volume_fraction": 0.0}})
+    sim = Simulator(World.from_scene(scene), scene.robot, scene.flow)
+    step = 0.5
+    x, y = np.meshgrid(np.arange(-60, 60, step), np.arange(-22, 22, step), indexing="ij")
+    flux = []
+    for z in (50.0, 120.0, 220.0, 260.0):  # the trunk, then both branches
+        pts = np.stack([x.ravel(), y.ravel(), np.full(x.size, z)], axis=1)
+        flux.append(sim.flow_velocity(pts)[:, 2].sum() * step * step)
+    assert max(flux) / min(flux) < 1.03
+    trunk = sim.flow_velocity(np.array([[0.0, 0.0, 50.0], [30.0, 0.0, 240.0]]))
+    assert trunk[0, 2] == pytest.approx(40.0, rel=0.02)
+    # Each branch takes half the flux through 16² against the trunk's 20²: 40 · 400 / 512.
+    assert np.linalg.norm(trunk[1]) == pytest.approx(31.25, rel=0.05)
+
+
+def test_a_mesh_still_refuses_poiseuille_flow():
+    with pytest.raises(SceneError, match="flow.kind: a poiseuille flow needs a vessel axis"):
+        parse_scene({"vessel": {"kind": "mesh", "file": str(ROOT / "data" / "bifurcation.stl")},
+                     "flow": {"kind": "poiseuille", "max_speed": 20}})
+
+
+def test_simulate_rides_a_volumes_poiseuille_flow(cli, tmp_path):
+    path = write(tmp_path, "npy", cylinder_mask())
+    scene = tmp_path / "flow.yaml"
+    scene.write_text(f"vessel: {{kind: volume, file: {path.name}, spacing: [1, 1, 1]}}\n"
+                     "flow: {kind: poiseuille, max_speed: 40}\n"
+                     "robot: {v_sp: 0, noise: false}\n")
+    out = tmp_path / "sim.csv"
+    res = cli("simulate", "--vessel", str(scene), "--steps", "5", "--start", "16,16,30",
+              "--out", str(out), "--json")
+    assert res.exit_code == 0, res.output
+    z = np.loadtxt(out, delimiter=",", skiprows=1, usecols=5)
+    # A passive particle on the axis drifts at the centreline speed: 40 a/τ × 0.02 τ a step.
+    assert z[-1] - z[0] == pytest.approx(5 * 0.02 * 40.0, rel=0.02)

@@ -25,7 +25,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError, create_model
 from pydantic.functional_validators import BeforeValidator
 from typing_extensions import Annotated
 
-from planner.config.specs import (FLOW_KINDS, MOTION_KINDS, SURFACE_KINDS, VESSEL_KINDS,
+from planner.config.specs import (FLOW_KINDS, MOTION_KINDS, VESSEL_KINDS,
                                   CellSpec, FlowKind, FlowSpec, MotionKind, MotionSpec, RbcSpec,
                                   RobotSpec, SceneSpec, VesselKind, VesselSpec)
 from planner.config.vessel_block import positive, resolve_vessel
@@ -312,9 +312,9 @@ def _resolve_flow(block: Any, vessel: VesselSpec) -> FlowSpec:
     if block.kind == FlowKind.POISEUILLE:
         if vessel.kind == VesselKind.FREE:
             raise SceneError("flow.kind: a poiseuille flow needs a vessel; free space has none")
-        if vessel.kind in SURFACE_KINDS:
-            raise SceneError(f"flow.kind: a poiseuille flow needs a vessel axis, and a "
-                             f"{vessel.kind} vessel has none; use a uniform flow (or a network "
+        if vessel.kind == VesselKind.MESH:  # a volume's runs along its centreline graph
+            raise SceneError("flow.kind: a poiseuille flow needs a vessel axis, and a mesh "
+                             "vessel has none; use a uniform flow (or a network or volume "
                              "vessel)")
         if block.max_speed is None:
             raise SceneError("flow.max_speed: a poiseuille flow needs max_speed (a/τ)")

@@ -87,13 +87,36 @@ def _poiseuille_vorticity_family(max_speed, vessel, x, y, z):
     return axis
 
 
-@njit(cache=True, inline="always")
 def flow_vorticity(flow, vessel, x, y, z):
     """ω = ∇ × u at one point, 1/τ: zero unless the flow is Poiseuille (uniform and none are
-    curl-free)."""
-    if flow.kind == FLOW_POISEUILLE:
-        return poiseuille_vorticity(flow.max_speed, vessel, x, y, z)
-    return 0.0, 0.0, 0.0
+    curl-free); a sampled flow's (a volume's) by central differences of its grid. Compiled
+    code only."""
+    raise TypeError("flow_vorticity runs in compiled code")
+
+
+@overload(flow_vorticity, inline="always")
+def _flow_vorticity_struct(flow, vessel, x, y, z):
+    if "grid_values" in getattr(flow, "fields", ()):
+        def sampled(flow, vessel, x, y, z):
+            h = VORTICITY_STEP
+            _, py, pz = flow_at(flow, vessel, x + h, y, z)
+            _, my, mz = flow_at(flow, vessel, x - h, y, z)
+            dvy_dx, dvz_dx = py - my, pz - mz
+            px, _, pz = flow_at(flow, vessel, x, y + h, z)
+            mx, _, mz = flow_at(flow, vessel, x, y - h, z)
+            dvx_dy, dvz_dy = px - mx, pz - mz
+            px, py, _ = flow_at(flow, vessel, x, y, z + h)
+            mx, my, _ = flow_at(flow, vessel, x, y, z - h)
+            dvx_dz, dvy_dz = px - mx, py - my
+            k = 0.5 / h
+            return k * (dvz_dy - dvy_dz), k * (dvx_dz - dvz_dx), k * (dvy_dx - dvx_dy)
+        return sampled
+
+    def params(flow, vessel, x, y, z):
+        if flow.kind == FLOW_POISEUILLE:
+            return poiseuille_vorticity(flow.max_speed, vessel, x, y, z)
+        return 0.0, 0.0, 0.0
+    return params
 
 
 def wall_depth(vessel, x, y, z):

@@ -56,14 +56,14 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 
-from planner.config import FlowKind, FlowSpec, SceneSpec
+from planner.config import FlowKind, FlowSpec, SceneSpec, VesselKind
 from planner.config.specs import MotionKind, MotionSpec
 from planner.geometry.kernels import threads_for
 from planner.geometry.rbc import HALF_THICKNESS_PER_SCALE, Cells
 from planner.geometry.world import World
 from planner.sim.cell_kernels import (REENTRY_ENDS, REENTRY_NONE, REENTRY_Z, VORTICITY_STEP,
                                       advance_cells, vorticity_points, wall_depth_points_kernel)
-from planner.sim.flow import flow_params
+from planner.sim.flow import flow_grid, flow_params
 from planner.sim.network_flow import centreline_speeds
 
 __all__ = ["PARALLEL_MIN_CELLS", "VORTICITY_STEP", "CellMotion", "CellStepArgs", "MotionCounts",
@@ -114,6 +114,8 @@ def max_flow_speed(flow: FlowSpec, vessel) -> float:
         ends = [centreline_speeds(vessel, flow.max_speed, h)
                 for h in (np.zeros_like(length), length)]
         return float(np.abs(np.concatenate(ends)).max(initial=0.0))
+    if vessel.kind == VesselKind.VOLUME:  # sampled: its fastest node (above 1 where it narrows)
+        return flow_grid(vessel).max_speed * abs(float(flow.max_speed))
     return abs(float(flow.max_speed))
 
 
@@ -213,7 +215,7 @@ class CellMotion:
         self.scales = np.ascontiguousarray(world.cells.scales, dtype=np.float64).copy()
         self._clearance = HALF_THICKNESS_PER_SCALE * self.scales
         self._vessel = world.vessel.kernel_params()
-        self._fp = flow_params(self.flow)
+        self._fp = flow_params(self.flow, world.vessel)
         vessel = world.vessel
         self._ends = _no_ends()
         if vessel.has_axis:
@@ -324,7 +326,7 @@ class CellMotion:
 def flow_vorticity_points(flow: FlowSpec, world: World, points: np.ndarray) -> np.ndarray:
     """ω = ∇ × u (1/τ) at points (P, 3) -> (P, 3), as the cells feel it (for checks)."""
     pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-    return vorticity_points(flow_params(flow), world.vessel.kernel_params(), pts)
+    return vorticity_points(flow_params(flow, world.vessel), world.vessel.kernel_params(), pts)
 
 
 def wall_depth_points(world: World, points: np.ndarray) -> np.ndarray:

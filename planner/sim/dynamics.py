@@ -195,7 +195,7 @@ class Simulator:
         """What the last step among moving cells did (:class:`MovingCounts`), else None."""
         self.robot = robot
         self.flow = flow if flow is not None else FlowSpec()
-        self._fp = flow_params(self.flow)
+        self._fp = flow_params(self.flow, self.world.vessel)
         self.dt = robot.control_dt / robot.substeps
         self._st = math.sqrt(2.0 * robot.d_t * self.dt)
         self._sr = math.sqrt(2.0 * robot.d_r * self.dt)

@@ -5,6 +5,7 @@
 - ``poiseuille``: ``u = U (1 - (d / R_c)²) t̂``, d the distance to the axis in the z-slice, R_c
   the local section radius and t̂ the unit tangent of the axis; U is the centreline speed. In
   a network, the Hagen–Poiseuille flow of its segment graph (:mod:`planner.sim.network_flow`);
+  in a volume, that of its centreline graph, sampled on a grid (:mod:`planner.sim.volume_flow`);
   a mesh has no axis, so the scene reader refuses Poiseuille flow there.
 
 Speeds are in a/τ.
@@ -19,7 +20,7 @@ import numpy as np
 from numba import njit
 from numba.extending import overload
 
-from planner.config import FLOW_KINDS, FlowKind, FlowSpec
+from planner.config import FLOW_KINDS, FlowKind, FlowSpec, VesselKind
 from planner.geometry.kernels import KIND_CURVED, inline_for_branching, section, struct_family
 from planner.sim.network_flow import network_poiseuille
 
@@ -41,10 +42,51 @@ class FlowParams(NamedTuple):
     max_speed: float
 
 
-def flow_params(spec: FlowSpec) -> FlowParams:
-    """The flow as the kernels read it."""
+class GridFlowParams(NamedTuple):
+    """A Poiseuille flow sampled on a grid (a volume vessel's, :mod:`planner.sim.volume_flow`):
+    the :class:`FlowParams` fields, then the velocity per unit ``max_speed`` at the nodes
+    ``grid_lo + (i, j, k) / grid_inv_h``. Its own numba type, so only a run that uses it
+    compiles it."""
+
+    kind: int
+    ux: float
+    uy: float
+    uz: float
+    max_speed: float
+    grid_lo: np.ndarray  # (3,) float64, a
+    grid_inv_h: float  # 1/a
+    grid_dims: np.ndarray  # (3,) int64
+    grid_values: np.ndarray  # (nx, ny, nz, 3) float32
+
+
+#: Flow grids of the volume vessels met so far, by vessel spec (built once per process).
+_GRIDS: dict = {}
+
+
+def flow_grid(vessel):
+    """The :class:`~planner.sim.volume_flow.FlowGrid` of a volume vessel (built once)."""
+    from planner.sim.volume_flow import volume_flow_grid
+
+    grid = _GRIDS.get(vessel.spec)
+    if grid is None:
+        grid = _GRIDS[vessel.spec] = volume_flow_grid(vessel)
+        while len(_GRIDS) > 4:
+            _GRIDS.pop(next(iter(_GRIDS)))
+    return grid
+
+
+def flow_params(spec: FlowSpec, vessel=None):
+    """The flow as the kernels read it: a :class:`FlowParams`, or for Poiseuille flow in a
+    volume ``vessel`` (a :class:`~planner.geometry.vessel.Vessel`) a :class:`GridFlowParams`."""
     ux, uy, uz = (float(u) for u in spec.velocity)
-    return FlowParams(FLOW_CODES[spec.kind], ux, uy, uz, float(spec.max_speed))
+    base = FlowParams(FLOW_CODES[spec.kind], ux, uy, uz, float(spec.max_speed))
+    if spec.kind != FlowKind.POISEUILLE or vessel is None or vessel.kind != VesselKind.VOLUME:
+        return base
+    grid = flow_grid(vessel)
+    return GridFlowParams(*base, grid_lo=np.ascontiguousarray(grid.lo, dtype=np.float64),
+                          grid_inv_h=float(1.0 / grid.spacing),
+                          grid_dims=np.asarray(grid.values.shape[:3], dtype=np.int64),
+                          grid_values=np.ascontiguousarray(grid.values, dtype=np.float32))
 
 
 def poiseuille_at(max_speed, vessel, x, y, z):
@@ -83,14 +125,53 @@ def _poiseuille_family(max_speed, vessel, x, y, z):
 
 
 @njit(cache=True, inline="always")
+def grid_velocity(flow, x, y, z):
+    """A :class:`GridFlowParams`' velocity per unit ``max_speed`` at (x, y, z), trilinear;
+    zero off the grid."""
+    f = (x - flow.grid_lo[0]) * flow.grid_inv_h
+    g = (y - flow.grid_lo[1]) * flow.grid_inv_h
+    h = (z - flow.grid_lo[2]) * flow.grid_inv_h
+    d = flow.grid_dims
+    if not (f >= 0.0 and g >= 0.0 and h >= 0.0 and f <= d[0] - 1 and g <= d[1] - 1
+            and h <= d[2] - 1):
+        return 0.0, 0.0, 0.0
+    i, j, k = min(int(f), d[0] - 2), min(int(g), d[1] - 2), min(int(h), d[2] - 2)
+    tx, ty, tz = f - i, g - j, h - k
+    v = flow.grid_values
+    out = [0.0, 0.0, 0.0]
+    for c in range(3):
+        c00 = v[i, j, k, c] + (v[i, j, k + 1, c] - v[i, j, k, c]) * tz
+        c01 = v[i, j + 1, k, c] + (v[i, j + 1, k + 1, c] - v[i, j + 1, k, c]) * tz
+        c10 = v[i + 1, j, k, c] + (v[i + 1, j, k + 1, c] - v[i + 1, j, k, c]) * tz
+        c11 = v[i + 1, j + 1, k, c] + (v[i + 1, j + 1, k + 1, c] - v[i + 1, j + 1, k, c]) * tz
+        c0 = c00 + (c01 - c00) * ty
+        c1 = c10 + (c11 - c10) * ty
+        out[c] = c0 + (c1 - c0) * tx
+    return out[0], out[1], out[2]
+
+
 def flow_at(flow, vessel, x, y, z):
-    """Flow velocity (ux, uy, uz) at one point; ``vessel`` is any struct with a vessel
-    family's fields (a ``WorldArrays``)."""
-    if flow.kind == FLOW_UNIFORM:
-        return flow.ux, flow.uy, flow.uz
-    if flow.kind == FLOW_POISEUILLE:
-        return poiseuille_at(flow.max_speed, vessel, x, y, z)
-    return 0.0, 0.0, 0.0
+    """Flow velocity (ux, uy, uz) at one point, a/τ; ``vessel`` is any struct with a vessel
+    family's fields (a ``WorldArrays``), ``flow`` a :class:`FlowParams` or
+    :class:`GridFlowParams`. Compiled code only."""
+    raise TypeError("flow_at runs in compiled code")
+
+
+@overload(flow_at, inline="always")
+def _flow_at_struct(flow, vessel, x, y, z):
+    if "grid_values" in getattr(flow, "fields", ()):
+        def sampled(flow, vessel, x, y, z):
+            ux, uy, uz = grid_velocity(flow, x, y, z)
+            return flow.max_speed * ux, flow.max_speed * uy, flow.max_speed * uz
+        return sampled
+
+    def params(flow, vessel, x, y, z):
+        if flow.kind == FLOW_UNIFORM:
+            return flow.ux, flow.uy, flow.uz
+        if flow.kind == FLOW_POISEUILLE:
+            return poiseuille_at(flow.max_speed, vessel, x, y, z)
+        return 0.0, 0.0, 0.0
+    return params
 
 
 @njit(cache=True)
