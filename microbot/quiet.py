@@ -31,6 +31,10 @@ def hide_library_warnings() -> None:
     only: the package is the command line)."""
     for module in LIBRARIES:
         warnings.filterwarnings("ignore", module=module)
+    # numba attributes some of its pedantic IR warnings to the kernel's own file (planner/...),
+    # where the module filters cannot see them; their text says what they are. (Workers that
+    # evaluate spawns import this package too, so they are covered from their first compile.)
+    warnings.filterwarnings("ignore", message=r"(?s).*internal pedantic check")
 
 
 def _wants_notice() -> bool:

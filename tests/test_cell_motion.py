@@ -214,7 +214,7 @@ def test_network_reentry_at_the_inlet_scaled_and_turned():
     flow = FlowSpec("poiseuille", max_speed=50)
     motion = CellMotion(world, flow, FLOW)
     c, n = motion.initial()
-    u = flow_points(flow_params(flow), world.kernel_args(), c.copy())[0]
+    u = flow_points(flow_params(flow, world.vessel), world.kernel_args(), c.copy())[0]
     out = start + u * 1e-3
     counts = motion.step(c, n, 1e-3, np.random.default_rng(0), 1)
     assert counts.reentries[0] == 1 and counts.waits[0] == 0

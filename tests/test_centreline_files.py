@@ -128,7 +128,8 @@ def test_truncated_binary_vtp_is_a_clear_error(tmp_path, name):
     f = tmp_path / "cut.vtp"
     for cut in (data[:half] + data[end:], data[:len(data) - 200]):  # the payload; the tag
         f.write_bytes(cut)
-        with pytest.raises(SceneError, match=r"vessel.file: .*cut.vtp: .*(decoded|malformed|no)"):
+        with pytest.raises(SceneError,
+                           match=r"vessel.file: .*cut.vtp: .*(cannot be decoded|is malformed)"):
             read_centreline_file(f)
 
 

@@ -330,3 +330,31 @@ def test_field_does_not_depend_on_thread_count(tmp_path):
     finally:
         numba.set_num_threads(previous)
     np.testing.assert_array_equal(build_clearance_field(vm, 0.5).values, one.values)
+
+
+def test_a_world_on_a_two_level_field_tests_points_as_on_one_grid(tmp_path, monkeypatch):
+    from planner.config import parse_scene
+    from planner.geometry.kernels import FineMeshVesselParams, MeshVesselParams
+    from planner.geometry.world import World
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    path = write(cylinder(True, sections=64), tmp_path / "tube.stl")
+    spec = parse_scene({"vessel": {"kind": "mesh", "file": str(path)}}).vessel
+    one = World.build(spec)
+    assert isinstance(one.vessel.kernel_params(), MeshVesselParams)
+    mesh_file.clear_cache()
+    monkeypatch.setattr(cf, "MAX_NODES", 20_000)
+    two = World.build(spec)
+    assert isinstance(two.vessel.kernel_params(), FineMeshVesselParams)
+    points = near_surface_points(5_000, seed=3)
+    exact = straight_clearance(points)
+    clear = np.abs(exact - 1.0) > 0.05  # away from the decision, both must agree exactly
+    np.testing.assert_array_equal(one.feasible(points)[clear], two.feasible(points)[clear])
+
+
+def test_a_box_too_big_for_any_coarse_grid_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(cf, "MAX_NODES", 20_000)
+    monkeypatch.setattr(cf, "COARSE_NODES_LIMIT", 1_000)
+    vm = read_vessel_mesh(write(cylinder(True, sections=32), tmp_path / "v.stl"))
+    with pytest.raises(SceneError, match="vessel.file: the surface's box .* is too large"):
+        load_or_build(vm)

@@ -337,3 +337,20 @@ def test_simulate_rides_a_volumes_poiseuille_flow(cli, tmp_path):
     z = np.loadtxt(out, delimiter=",", skiprows=1, usecols=5)
     # A passive particle on the axis drifts at the centreline speed: 40 a/τ × 0.02 τ a step.
     assert z[-1] - z[0] == pytest.approx(5 * 0.02 * 40.0, rel=0.02)
+
+
+def test_edge_fluxes_split_by_conductance_and_ignore_the_disconnected():
+    from planner.sim.volume_flow import edge_fluxes
+
+    # A trunk 0-1 splitting at 1 into a branch to 2 (radius 2) and one to 3 (radius 1), both
+    # of length 1; node 4-5 a separate piece with an outlet of its own.
+    points = np.array([[0, 0, 0], [0, 0, 1], [1, 0, 1], [-1, 0, 1], [5, 5, 5], [5, 5, 6.0]])
+    radius = np.array([2.0, 2.0, 2.0, 1.0, 1.0, 1.0])
+    edges = np.array([[0, 1], [1, 2], [1, 3], [4, 5]])
+    flux = edge_fluxes(points, radius, edges, inlet=0, outlets=np.array([2, 3, 5]))
+    # conductances r̄⁴/L: to 2: 16, to 3: 1.5⁴ = 5.0625 — the split is in that ratio
+    assert flux[0] == pytest.approx(1.0) and flux[1] + flux[2] == pytest.approx(1.0)
+    assert flux[1] / flux[2] == pytest.approx(16 / 1.5 ** 4)
+    assert flux[3] == 0.0
+    with pytest.raises(SceneError, match="no outlet joined to its inlet"):
+        edge_fluxes(points, radius, edges, inlet=0, outlets=np.array([5]))

@@ -25,7 +25,8 @@ points (so a branch of radius 16 may leave a trunk of radius 20 at a shared poin
    the length;
 4. repeated edges are dropped.
 
-The network is then checked as a listed one is (:func:`~planner.config.network_graph.check_network`).
+The network is then checked as a listed one is
+(:func:`~planner.config.network_graph.check_network`).
 Every problem is a :class:`~planner.errors.SceneError` that starts with ``vessel.file:`` and
 names the file, and the line where one line is to blame. Reads are cached in-process per
 (absolute path, mtime, size, scale).
@@ -95,7 +96,8 @@ def read_centreline_file(path, scale: float = 1.0) -> tuple[tuple, tuple]:
     suffix = p.suffix.lower()
     if suffix not in CENTRELINE_SUFFIXES:
         raise fail(p, f"a network's file must be a centreline file "
-                      f"({', '.join(CENTRELINE_SUFFIXES)}), not {suffix or 'a file without a suffix'}")
+                      f"({', '.join(CENTRELINE_SUFFIXES)}), not "
+                      f"{suffix or 'a file without a suffix'}")
     try:
         st = p.stat()
     except FileNotFoundError:

@@ -6,10 +6,10 @@ volume vessels).
 1. **read** the image: ``.nii``/``.nii.gz`` (nibabel), ``.nrrd`` (pynrrd), ``.tif``/``.tiff``
    stacks (tifffile; pages are z) or ``.npy`` (axes x, y, z). The header places voxel
    (i, j, k): NIfTI's affine, NRRD's space directions and origin, an ImageJ TIFF's spacing and
-   resolution tags (any other TIFF's voxels are 1 x 1 x 1); ``spacing`` (header units, required for ``.npy``) instead puts voxel
-   (i, j, k) at (i sx, j sy, k sz). Coordinates are then multiplied by ``scale`` (a per header
-   unit). The header's voxel count is checked against :data:`MAX_VOXELS` before any voxel is
-   read;
+   resolution tags (any other TIFF's voxels are 1 x 1 x 1); ``spacing`` (header units,
+   required for ``.npy``) instead puts voxel (i, j, k) at (i sx, j sy, k sz). Coordinates are
+   then multiplied by ``scale`` (a per header unit). The header's voxel count is checked
+   against :data:`MAX_VOXELS` before any voxel is read;
 2. **select** the lumen voxels: value == ``label``, or ≥ ``threshold``, or (neither given)
    every finite non-zero voxel; keep the ``component``: the largest 26-connected part (default),
    the n-th largest, or ``all``;
@@ -187,7 +187,8 @@ def _check_shape(p: Path, shape) -> tuple:
     while len(shape) > 3 and shape[-1] == 1:
         shape = shape[:-1]
     if len(shape) != 3:
-        raise _fail(p, f"is not a 3-D image (its shape is {' x '.join(map(str, shape)) or 'empty'})")
+        size = " x ".join(map(str, shape)) or "empty"
+        raise _fail(p, f"is not a 3-D image (its shape is {size})")
     if min(shape) < 2:
         raise _fail(p, f"is not a 3-D image (its shape {' x '.join(map(str, shape))} is flat)")
     count = int(np.prod(shape, dtype=np.int64))
@@ -266,8 +267,8 @@ def _nrrd_affine(header: dict) -> np.ndarray:
     affine = np.eye(4)
     directions = header.get("space directions")
     if directions is not None:
-        rows = [np.asarray(d, dtype=float) for d in directions if d is not None and
-                np.asarray(d, dtype=float).size == 3 and np.isfinite(np.asarray(d, dtype=float)).all()]
+        vectors = [np.asarray(d, dtype=float) for d in directions if d is not None]
+        rows = [d for d in vectors if d.size == 3 and np.isfinite(d).all()]
         if len(rows) == 3:
             affine[:3, :3] = np.stack(rows, axis=1)
     elif header.get("spacings") is not None:
@@ -298,7 +299,7 @@ def _tiff_affine(tif) -> np.ndarray:
     return _spacing_affine(spacing)
 
 
-# --- steps 2 and 3: the lumen voxels ---------------------------------------------------------------
+# --- steps 2 and 3: the lumen voxels ------------------------------------------------------
 
 
 def _select(p: Path, image: np.ndarray, spec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

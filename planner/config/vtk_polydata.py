@@ -61,8 +61,8 @@ def read_polydata(data: bytes, p: Path):
     pairs = []
     for line in lines:
         if line.size and (line.min() < 0 or line.max() >= n):
-            raise _fail(p, f"a line names point {int(line.max() if line.max() >= n else line.min())}"
-                           f", but the points are 0..{n - 1}")
+            bad = int(line.max() if line.max() >= n else line.min())
+            raise _fail(p, f"a line names point {bad}, but the points are 0..{n - 1}")
         pairs.append(np.stack([line[:-1], line[1:]], 1))
     pairs_arr = np.concatenate(pairs) if pairs else np.zeros((0, 2), dtype=np.int64)
     points = np.concatenate([xyz.astype(float), radius.astype(float)[:, None]], axis=1)

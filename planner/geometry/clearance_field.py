@@ -65,11 +65,11 @@ from pathlib import Path
 import numpy as np
 from numba import njit, prange
 
+from planner.errors import SceneError
 from planner.geometry import clearance_build as build
 from planner.geometry.clearance_far import far_distances
 from planner.geometry.clearance_fine import build_fine
 from planner.geometry.clearance_grid import OUTSIDE, default_band, field_value, trilinear
-from planner.errors import SceneError
 from planner.util.atomic import atomic_path
 from planner.util.cache import cache_dirs
 
@@ -83,7 +83,8 @@ COARSE_NODES = 1 << 23
 #: a 1-Lipschitz function interpolated over a cell errs by less than √3 h / 2 (< 1.62 for
 #: h < 1.87). A box that needs a coarser grid gets this one, up to COARSE_NODES_LIMIT nodes.
 COARSE_MAX_SPACING = 1.8
-#: Most coarse nodes built (512 MiB of float32); a bigger box is refused.
+#: Most coarse nodes built (~13 bytes a node while building: ~1.7 GB at the limit); a bigger box
+#: is refused.
 COARSE_NODES_LIMIT = 1 << 27
 #: A two-level field keeps fine blocks over every point within this distance of the surface, a.
 FINE_REACH = 2.5
@@ -255,8 +256,15 @@ def refine(coarse: ClearanceField, mesh, spacing: float = DEFAULT_SPACING) -> Cl
 
 def plan_field(bounds, spacing: float = DEFAULT_SPACING) -> tuple[float, bool]:
     """(grid spacing, two-level) of the field over ``bounds`` (2, 3): one grid of ``spacing``
-    while it holds at most :data:`MAX_NODES` nodes; beyond, a coarse grid of at most
-    :data:`COARSE_NODES` nodes refined by fine blocks of ``spacing`` near the surface."""
+    while it holds at most :data:`MAX_NODES` nodes; beyond, a coarse grid of about
+    :data:`COARSE_NODES` nodes (finer where :data:`COARSE_MAX_SPACING` requires it, up to
+    :data:`COARSE_NODES_LIMIT`) refined by fine blocks of ``spacing`` near the surface.
+
+    Raises
+    ------
+    SceneError
+        For a box that needs more than :data:`COARSE_NODES_LIMIT` coarse nodes.
+    """
     bounds = np.asarray(bounds, dtype=np.float64)
     if int(np.prod(_grid(bounds, float(spacing))[1])) <= MAX_NODES:
         return float(spacing), False
@@ -332,8 +340,10 @@ def _read_cached(path: Path, meta: np.ndarray, dims, two_level: bool) -> "Cleara
           and bool(np.isfinite(values).all()))
     if ok and two_level:
         index, blocks = fine["fine_index"], fine["fine_values"]
-        ok = (fine["fine_lo"].shape == (3,) and index.dtype == np.int32 and index.ndim == 3
+        ok = (fine["fine_lo"].shape == (3,) and bool(np.isfinite(fine["fine_lo"]).all())
+              and index.dtype == np.int32 and index.ndim == 3
               and blocks.dtype == np.float32 and blocks.shape[1:] == (build.BLOCK,) * 3
+              and int(index.min(initial=-1)) >= -1
               and int(index.max(initial=-1)) < blocks.shape[0]
               and bool(np.isfinite(blocks).all()))
     if not ok:

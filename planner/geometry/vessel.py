@@ -318,7 +318,8 @@ class Vessel:
     def kernel_params(self) -> VesselParams:
         """The vessel as the compiled kernels read it (every length a float, in a; built once):
         a :class:`VesselParams`, or for a network a ``NetworkVesselParams`` (with its segments)
-        and for a mesh a ``MeshVesselParams`` (with its clearance field)."""
+        and for a mesh or volume a ``MeshVesselParams`` (with its clearance field), or a
+        ``FineMeshVesselParams`` when that field is two-level."""
         return self._kernel_params
 
     @functools.cached_property

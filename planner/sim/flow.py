@@ -59,7 +59,7 @@ class GridFlowParams(NamedTuple):
     grid_values: np.ndarray  # (nx, ny, nz, 3) float32
 
 
-#: Flow grids of the volume vessels met so far, by vessel spec (built once per process).
+#: Flow grids of the volume vessels met so far, by surface hash (built once per process).
 _GRIDS: dict = {}
 
 
@@ -67,20 +67,23 @@ def flow_grid(vessel):
     """The :class:`~planner.sim.volume_flow.FlowGrid` of a volume vessel (built once)."""
     from planner.sim.volume_flow import volume_flow_grid
 
-    grid = _GRIDS.get(vessel.spec)
+    key = (vessel.mesh.sha256, float(vessel.spec.scale))  # an edited file is a new surface
+    grid = _GRIDS.pop(key, None)
     if grid is None:
-        grid = _GRIDS[vessel.spec] = volume_flow_grid(vessel)
-        while len(_GRIDS) > 4:
-            _GRIDS.pop(next(iter(_GRIDS)))
+        grid = volume_flow_grid(vessel)
+    _GRIDS[key] = grid  # last used, last out
+    while len(_GRIDS) > 4:
+        _GRIDS.pop(next(iter(_GRIDS)))
     return grid
 
 
-def flow_params(spec: FlowSpec, vessel=None):
-    """The flow as the kernels read it: a :class:`FlowParams`, or for Poiseuille flow in a
-    volume ``vessel`` (a :class:`~planner.geometry.vessel.Vessel`) a :class:`GridFlowParams`."""
+def flow_params(spec: FlowSpec, vessel):
+    """The flow as the kernels read it in ``vessel`` (a :class:`~planner.geometry.vessel.Vessel`:
+    required, so that no caller can forget a volume's Poiseuille flow): a :class:`FlowParams`,
+    or for Poiseuille flow in a volume a :class:`GridFlowParams`."""
     ux, uy, uz = (float(u) for u in spec.velocity)
     base = FlowParams(FLOW_CODES[spec.kind], ux, uy, uz, float(spec.max_speed))
-    if spec.kind != FlowKind.POISEUILLE or vessel is None or vessel.kind != VesselKind.VOLUME:
+    if spec.kind != FlowKind.POISEUILLE or vessel.kind != VesselKind.VOLUME:
         return base
     grid = flow_grid(vessel)
     return GridFlowParams(*base, grid_lo=np.ascontiguousarray(grid.lo, dtype=np.float64),
@@ -138,16 +141,20 @@ def grid_velocity(flow, x, y, z):
     i, j, k = min(int(f), d[0] - 2), min(int(g), d[1] - 2), min(int(h), d[2] - 2)
     tx, ty, tz = f - i, g - j, h - k
     v = flow.grid_values
-    out = [0.0, 0.0, 0.0]
-    for c in range(3):
-        c00 = v[i, j, k, c] + (v[i, j, k + 1, c] - v[i, j, k, c]) * tz
-        c01 = v[i, j + 1, k, c] + (v[i, j + 1, k + 1, c] - v[i, j + 1, k, c]) * tz
-        c10 = v[i + 1, j, k, c] + (v[i + 1, j, k + 1, c] - v[i + 1, j, k, c]) * tz
-        c11 = v[i + 1, j + 1, k, c] + (v[i + 1, j + 1, k + 1, c] - v[i + 1, j + 1, k, c]) * tz
-        c0 = c00 + (c01 - c00) * ty
-        c1 = c10 + (c11 - c10) * ty
-        out[c] = c0 + (c1 - c0) * tx
-    return out[0], out[1], out[2]
+    return (_lerp3(v, i, j, k, 0, tx, ty, tz), _lerp3(v, i, j, k, 1, tx, ty, tz),
+            _lerp3(v, i, j, k, 2, tx, ty, tz))
+
+
+@njit(cache=True, inline="always")
+def _lerp3(v, i, j, k, c, tx, ty, tz):
+    """Component c of the (nx, ny, nz, 3) grid v interpolated in the cell (i, j, k)."""
+    c00 = v[i, j, k, c] + (v[i, j, k + 1, c] - v[i, j, k, c]) * tz
+    c01 = v[i, j + 1, k, c] + (v[i, j + 1, k + 1, c] - v[i, j + 1, k, c]) * tz
+    c10 = v[i + 1, j, k, c] + (v[i + 1, j, k + 1, c] - v[i + 1, j, k, c]) * tz
+    c11 = v[i + 1, j + 1, k, c] + (v[i + 1, j + 1, k + 1, c] - v[i + 1, j + 1, k, c]) * tz
+    c0 = c00 + (c01 - c00) * ty
+    c1 = c10 + (c11 - c10) * ty
+    return c0 + (c1 - c0) * tx
 
 
 def flow_at(flow, vessel, x, y, z):
