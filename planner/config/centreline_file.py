@@ -36,13 +36,13 @@ from __future__ import annotations
 
 import os
 import re
-from collections import OrderedDict
 from pathlib import Path
 from typing import Optional
 
 import numpy as np
 
 from planner.config.network_graph import MAX_COORDINATE, MAX_EDGES
+from planner.config.source_file import FileCache, read_source
 from planner.errors import SceneError
 
 #: The suffixes read here, each with the reader's name for messages.
@@ -58,7 +58,7 @@ MAX_POINTS = 4 * MAX_EDGES
 #: Centreline networks kept by the in-process cache.
 CACHE_SIZE = 8
 
-_CACHE: "OrderedDict[tuple, tuple]" = OrderedDict()
+_CACHE = FileCache(CACHE_SIZE)
 
 
 def fail(path, what: str, line: Optional[int] = None) -> SceneError:
@@ -98,34 +98,18 @@ def read_centreline_file(path, scale: float = 1.0) -> tuple[tuple, tuple]:
         raise fail(p, f"a network's file must be a centreline file "
                       f"({', '.join(CENTRELINE_SUFFIXES)}), not "
                       f"{suffix or 'a file without a suffix'}")
-    try:
-        st = p.stat()
-    except FileNotFoundError:
-        raise fail(p, "does not exist") from None
-    except OSError as exc:
-        raise fail(p, f"cannot be read ({exc.strerror or exc})") from None
-    key = (str(p), st.st_mtime_ns, st.st_size, scale)
+    key = _CACHE.key(p, fail, scale)
     hit = _CACHE.get(key)
     if hit is not None:
-        _CACHE.move_to_end(key)
         return hit
-    if not p.is_file():
-        raise fail(p, "is not a file")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise fail(p, f"cannot be read ({exc.strerror or exc})") from None
-    if not data.strip():
-        raise fail(p, "is empty")
+    data = read_source(p, fail)
     if suffix in (".vtp", ".vtk"):
         points, line_of, pairs = read_polydata(data, p)
     else:
         text = _text(data, p)
         points, line_of, pairs = (_read_swc if suffix == ".swc" else _read_tre)(text, p)
     result = _network(points, line_of, pairs, scale, p)
-    _CACHE[key] = result
-    while len(_CACHE) > CACHE_SIZE:
-        _CACHE.popitem(last=False)
+    _CACHE.put(key, result)
     return result
 
 

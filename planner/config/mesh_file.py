@@ -21,12 +21,12 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
-from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from planner.config.source_file import FileCache, read_source
 from planner.errors import SceneError
 
 #: A mesh whose |volume| is below this fraction of its bounding box's volume holds no volume.
@@ -106,7 +106,7 @@ class VesselMesh:
                                validate=False)
 
 
-_CACHE: "OrderedDict[tuple, VesselMesh]" = OrderedDict()
+_CACHE = FileCache(CACHE_SIZE)
 
 
 def _fail(path, what: str) -> SceneError:
@@ -137,34 +137,18 @@ def read_vessel_mesh(path, scale: float = 1.0) -> VesselMesh:
     if not np.isfinite(scale) or scale <= 0.0:
         raise SceneError(f"vessel.scale: must be a positive number (got {scale!r})")
     p = Path(os.path.abspath(os.fspath(path)))
-    try:
-        st = p.stat()
-    except FileNotFoundError:
-        raise _fail(p, "does not exist") from None
-    except OSError as exc:
-        raise _fail(p, f"cannot be read ({exc.strerror or exc})") from None
-    key = (str(p), st.st_mtime_ns, st.st_size, scale)
+    key = _CACHE.key(p, _fail, scale)
     hit = _CACHE.get(key)
     if hit is not None:
-        _CACHE.move_to_end(key)
         return hit
-    if not p.is_file():
-        raise _fail(p, "is not a file")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise _fail(p, f"cannot be read ({exc.strerror or exc})") from None
-    if not data.strip():
-        raise _fail(p, "is empty")
+    data = read_source(p, _fail)
     vertices, faces = _binary_stl(data) if p.suffix.lower() == ".stl" else (None, None)
     if vertices is None:
         vertices, faces = _load_triangles(p)
     if not np.isfinite(vertices).all():
         raise _fail(p, "has vertices that are not finite numbers")
     result = close_surface(p, vertices * scale, faces, hashlib.sha256(data).hexdigest(), scale)
-    _CACHE[key] = result
-    while len(_CACHE) > CACHE_SIZE:
-        _CACHE.popitem(last=False)
+    _CACHE.put(key, result)
     return result
 
 

@@ -32,13 +32,13 @@ from __future__ import annotations
 
 import hashlib
 import os
-from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from planner.config.mesh_file import VesselMesh, close_surface
+from planner.config.source_file import FileCache
 from planner.errors import SceneError
 
 #: The image suffixes read (``.nii.gz`` by its last two).
@@ -103,7 +103,7 @@ class VolumeLumen:
         return np.stack([world.min(axis=1), world.max(axis=1)], axis=1)
 
 
-_CACHE: "OrderedDict[tuple, VolumeLumen]" = OrderedDict()
+_CACHE = FileCache(CACHE_SIZE)
 
 
 def _fail(path, what: str) -> SceneError:
@@ -134,21 +134,14 @@ def read_volume(spec) -> VolumeLumen:
     suffix = volume_suffix(p)
     if suffix not in VOLUME_SUFFIXES:
         raise _fail(p, f"is not a volume this reader knows (use {', '.join(VOLUME_SUFFIXES)})")
-    try:
-        st = p.stat()
-    except FileNotFoundError:
-        raise _fail(p, "does not exist") from None
-    except OSError as exc:
-        raise _fail(p, f"cannot be read ({exc.strerror or exc})") from None
     params = (spec.scale, spec.label, spec.threshold, spec.spacing, spec.component, spec.smooth)
-    key = (str(p), st.st_mtime_ns, st.st_size) + params
+    key = _CACHE.key(p, _fail, *params)
     hit = _CACHE.get(key)
     if hit is not None:
-        _CACHE.move_to_end(key)
         return hit
     if not p.is_file():
         raise _fail(p, "is not a file")
-    if st.st_size == 0:
+    if key[2] == 0:  # the size; the image is read by its own library, not here
         raise _fail(p, "is empty")
     image, affine = _read_image(p, suffix, spec.spacing)
     affine = affine.copy()
@@ -164,9 +157,7 @@ def read_volume(spec) -> VolumeLumen:
     affine.flags.writeable = False
     lumen = VolumeLumen(mask=mask, affine=affine, at_border=at_border, mesh=mesh,
                         voxels=int(mask.sum()), margin=_margin(spec.smooth))
-    _CACHE[key] = lumen
-    while len(_CACHE) > CACHE_SIZE:
-        _CACHE.popitem(last=False)
+    _CACHE.put(key, lumen)
     return lumen
 
 
