@@ -92,9 +92,6 @@ NETWORK_KINDS: tuple[str, ...] = (VesselKind.NETWORK, VesselKind.TREE)
 #: The kinds whose lumen is a closed triangle surface tested through a clearance field (a
 #: volume's surface is the iso-surface of its mask, :mod:`planner.config.volume_file`).
 SURFACE_KINDS: tuple[str, ...] = (VesselKind.MESH, VesselKind.VOLUME)
-#: How far inside a mesh's capped end the default endpoints sit, a: the robot's 1 a plus the
-#: clearance field's documented error bound (0.1 a) with room to spare.
-MESH_END_INSET = END_INSET
 
 
 @dataclass(frozen=True)
@@ -349,8 +346,8 @@ def default_endpoints(vessel: VesselSpec) -> tuple[tuple[float, ...], tuple[floa
     origin to (30, 30, 30), one of the eight free-space targets of docs/method.md §8.
 
     Networks and trees: 1 a (plus 1e-9 of it) inside the first and second open ends in node
-    order (a tree's root and first leaf). Meshes: :data:`MESH_END_INSET` inside the first two
-    capped ends, along their inward normals. A volume whose lumen leaves the image: the same
+    order (a tree's root and first leaf). Meshes: :data:`~planner.config.surface.END_INSET`
+    inside the first two capped ends, along their inward normals. A volume whose lumen leaves the image: the same
     inset inside the two capped ends farthest apart along the lumen, the start at the wider
     (a trunk). A closed mesh (fewer than two capped ends) or volume: the two ends of its
     centreline graph farthest apart along it (:mod:`planner.config.centreline_graph`).
@@ -384,7 +381,7 @@ def _surface_endpoints(vessel: VesselSpec) -> tuple[tuple[float, ...], tuple[flo
         pair = (a, b) if ends[a].radius >= ends[b].radius else (b, a)  # start at the wider
     points = []
     for k in pair:
-        p = np.asarray(ends[k].center, dtype=float) + MESH_END_INSET * (1.0 + INSIDE_EXCESS) * \
+        p = np.asarray(ends[k].center, dtype=float) + END_INSET * (1.0 + INSIDE_EXCESS) * \
             np.asarray(ends[k].normal, dtype=float)
         points.append((float(p[0]), float(p[1]), float(p[2])))
     return points[0], points[1]

@@ -38,12 +38,20 @@ def trilinear(field_lo, field_inv_h, field_dims, field_values, x, y, z):
     i = min(int(fx), nx - 2)
     j = min(int(fy), ny - 2)
     k = min(int(fz), nz - 2)
-    tx, ty, tz = fx - i, fy - j, fz - k
     v = field_values
-    c00 = v[i, j, k] + (v[i, j, k + 1] - v[i, j, k]) * tz
-    c01 = v[i, j + 1, k] + (v[i, j + 1, k + 1] - v[i, j + 1, k]) * tz
-    c10 = v[i + 1, j, k] + (v[i + 1, j, k + 1] - v[i + 1, j, k]) * tz
-    c11 = v[i + 1, j + 1, k] + (v[i + 1, j + 1, k + 1] - v[i + 1, j + 1, k]) * tz
+    return lerp_cell(v[i, j, k], v[i, j, k + 1], v[i, j + 1, k], v[i, j + 1, k + 1],
+                     v[i + 1, j, k], v[i + 1, j, k + 1], v[i + 1, j + 1, k],
+                     v[i + 1, j + 1, k + 1], fx - i, fy - j, fz - k)
+
+
+@njit(cache=True, inline="always")
+def lerp_cell(c000, c001, c010, c011, c100, c101, c110, c111, tx, ty, tz):
+    """Trilinear blend of a grid cell's eight corner values (``cijk`` at offsets i, j, k along
+    x, y, z) at the fractions (tx, ty, tz) of the cell: along z, then y, then x."""
+    c00 = c000 + (c001 - c000) * tz
+    c01 = c010 + (c011 - c010) * tz
+    c10 = c100 + (c101 - c100) * tz
+    c11 = c110 + (c111 - c110) * tz
     c0 = c00 + (c01 - c00) * ty
     c1 = c10 + (c11 - c10) * ty
     return c0 + (c1 - c0) * tx
@@ -79,24 +87,15 @@ def _fine_trilinear(fine_lo, fine_inv_h, fine_index, fine_values, x, y, z):
     li, lj, lk = i & BLOCK_MASK, j & BLOCK_MASK, k & BLOCK_MASK
     if li < BLOCK_MASK and lj < BLOCK_MASK and lk < BLOCK_MASK:  # the cell in one block
         v = fine_values[b]
-        c00 = v[li, lj, lk] + (v[li, lj, lk + 1] - v[li, lj, lk]) * tz
-        c01 = v[li, lj + 1, lk] + (v[li, lj + 1, lk + 1] - v[li, lj + 1, lk]) * tz
-        c10 = v[li + 1, lj, lk] + (v[li + 1, lj, lk + 1] - v[li + 1, lj, lk]) * tz
-        c11 = v[li + 1, lj + 1, lk] + (v[li + 1, lj + 1, lk + 1] - v[li + 1, lj + 1, lk]) * tz
-        c0 = c00 + (c01 - c00) * ty
-        c1 = c10 + (c11 - c10) * ty
-        return c0 + (c1 - c0) * tx
-    c00 = _node(fine_index, fine_values, i, j, k)
-    c00 += (_node(fine_index, fine_values, i, j, k + 1) - c00) * tz
-    c01 = _node(fine_index, fine_values, i, j + 1, k)
-    c01 += (_node(fine_index, fine_values, i, j + 1, k + 1) - c01) * tz
-    c10 = _node(fine_index, fine_values, i + 1, j, k)
-    c10 += (_node(fine_index, fine_values, i + 1, j, k + 1) - c10) * tz
-    c11 = _node(fine_index, fine_values, i + 1, j + 1, k)
-    c11 += (_node(fine_index, fine_values, i + 1, j + 1, k + 1) - c11) * tz
-    c0 = c00 + (c01 - c00) * ty
-    c1 = c10 + (c11 - c10) * ty
-    return c0 + (c1 - c0) * tx
+        return lerp_cell(v[li, lj, lk], v[li, lj, lk + 1], v[li, lj + 1, lk],
+                         v[li, lj + 1, lk + 1], v[li + 1, lj, lk], v[li + 1, lj, lk + 1],
+                         v[li + 1, lj + 1, lk], v[li + 1, lj + 1, lk + 1], tx, ty, tz)
+    ix, iv = fine_index, fine_values
+    return lerp_cell(_node(ix, iv, i, j, k), _node(ix, iv, i, j, k + 1),
+                     _node(ix, iv, i, j + 1, k), _node(ix, iv, i, j + 1, k + 1),
+                     _node(ix, iv, i + 1, j, k), _node(ix, iv, i + 1, j, k + 1),
+                     _node(ix, iv, i + 1, j + 1, k), _node(ix, iv, i + 1, j + 1, k + 1),
+                     tx, ty, tz)
 
 
 @njit(cache=True, inline="always")

@@ -15,7 +15,7 @@ from planner.geometry.kernels import (KIND_FREE, KIND_STRAIGHT, field_clearance,
                                       struct_family)
 from planner.geometry.network_kernels import (cone_depth, deepest_segment, segment_bin,
                                               segment_coords)
-from planner.sim.flow import FLOW_POISEUILLE, flow_at, poiseuille_at
+from planner.sim.flow import FLOW_POISEUILLE, FlowParams, flow_at
 from planner.sim.network_flow import segment_velocity
 
 #: Step of the central differences that give the vorticity, a: the parabolic profiles make
@@ -72,19 +72,29 @@ def _poiseuille_vorticity_family(max_speed, vessel, x, y, z):
             if x * x + y * y >= vessel.radius * vessel.radius:
                 return 0.0, 0.0, 0.0
             return -k * y, k * x, 0.0
-        h = VORTICITY_STEP
-        _, py, pz = poiseuille_at(max_speed, vessel, x + h, y, z)
-        _, my, mz = poiseuille_at(max_speed, vessel, x - h, y, z)
-        dvy_dx, dvz_dx = py - my, pz - mz
-        px, _, pz = poiseuille_at(max_speed, vessel, x, y + h, z)
-        mx, _, mz = poiseuille_at(max_speed, vessel, x, y - h, z)
-        dvx_dy, dvz_dy = px - mx, pz - mz
-        px, py, _ = poiseuille_at(max_speed, vessel, x, y, z + h)
-        mx, my, _ = poiseuille_at(max_speed, vessel, x, y, z - h)
-        dvx_dz, dvy_dz = px - mx, py - my
-        k = 0.5 / h
-        return k * (dvz_dy - dvy_dz), k * (dvx_dz - dvz_dx), k * (dvy_dx - dvx_dy)
+        # flow_at of this flow is poiseuille_at(max_speed, ...), value for value.
+        return central_curl(FlowParams(FLOW_POISEUILLE, 0.0, 0.0, 0.0, max_speed), vessel,
+                            x, y, z)
     return axis
+
+
+@njit(cache=True, inline="always")
+def central_curl(flow, vessel, x, y, z):
+    """∇ × u of ``flow`` (any flow struct :func:`~planner.sim.flow.flow_at` takes) at one
+    point, 1/τ, by central differences of step :data:`VORTICITY_STEP`: only the six partial
+    derivatives the curl needs."""
+    h = VORTICITY_STEP
+    _, py, pz = flow_at(flow, vessel, x + h, y, z)
+    _, my, mz = flow_at(flow, vessel, x - h, y, z)
+    dvy_dx, dvz_dx = py - my, pz - mz
+    px, _, pz = flow_at(flow, vessel, x, y + h, z)
+    mx, _, mz = flow_at(flow, vessel, x, y - h, z)
+    dvx_dy, dvz_dy = px - mx, pz - mz
+    px, py, _ = flow_at(flow, vessel, x, y, z + h)
+    mx, my, _ = flow_at(flow, vessel, x, y, z - h)
+    dvx_dz, dvy_dz = px - mx, py - my
+    k = 0.5 / h
+    return k * (dvz_dy - dvy_dz), k * (dvx_dz - dvz_dx), k * (dvy_dx - dvx_dy)
 
 
 def flow_vorticity(flow, vessel, x, y, z):
@@ -98,18 +108,7 @@ def flow_vorticity(flow, vessel, x, y, z):
 def _flow_vorticity_struct(flow, vessel, x, y, z):
     if "grid_values" in getattr(flow, "fields", ()):
         def sampled(flow, vessel, x, y, z):
-            h = VORTICITY_STEP
-            _, py, pz = flow_at(flow, vessel, x + h, y, z)
-            _, my, mz = flow_at(flow, vessel, x - h, y, z)
-            dvy_dx, dvz_dx = py - my, pz - mz
-            px, _, pz = flow_at(flow, vessel, x, y + h, z)
-            mx, _, mz = flow_at(flow, vessel, x, y - h, z)
-            dvx_dy, dvz_dy = px - mx, pz - mz
-            px, py, _ = flow_at(flow, vessel, x, y, z + h)
-            mx, my, _ = flow_at(flow, vessel, x, y, z - h)
-            dvx_dz, dvy_dz = px - mx, py - my
-            k = 0.5 / h
-            return k * (dvz_dy - dvy_dz), k * (dvx_dz - dvz_dx), k * (dvy_dx - dvx_dy)
+            return central_curl(flow, vessel, x, y, z)
         return sampled
 
     def params(flow, vessel, x, y, z):

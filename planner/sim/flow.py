@@ -21,6 +21,7 @@ from numba import njit
 from numba.extending import overload
 
 from planner.config import FLOW_KINDS, FlowKind, FlowSpec, VesselKind
+from planner.geometry.clearance_grid import lerp_cell
 from planner.geometry.kernels import KIND_CURVED, inline_for_branching, section, struct_family
 from planner.sim.network_flow import network_poiseuille
 
@@ -148,13 +149,9 @@ def grid_velocity(flow, x, y, z):
 @njit(cache=True, inline="always")
 def _lerp3(v, i, j, k, c, tx, ty, tz):
     """Component c of the (nx, ny, nz, 3) grid v interpolated in the cell (i, j, k)."""
-    c00 = v[i, j, k, c] + (v[i, j, k + 1, c] - v[i, j, k, c]) * tz
-    c01 = v[i, j + 1, k, c] + (v[i, j + 1, k + 1, c] - v[i, j + 1, k, c]) * tz
-    c10 = v[i + 1, j, k, c] + (v[i + 1, j, k + 1, c] - v[i + 1, j, k, c]) * tz
-    c11 = v[i + 1, j + 1, k, c] + (v[i + 1, j + 1, k + 1, c] - v[i + 1, j + 1, k, c]) * tz
-    c0 = c00 + (c01 - c00) * ty
-    c1 = c10 + (c11 - c10) * ty
-    return c0 + (c1 - c0) * tx
+    return lerp_cell(v[i, j, k, c], v[i, j, k + 1, c], v[i, j + 1, k, c],
+                     v[i, j + 1, k + 1, c], v[i + 1, j, k, c], v[i + 1, j, k + 1, c],
+                     v[i + 1, j + 1, k, c], v[i + 1, j + 1, k + 1, c], tx, ty, tz)
 
 
 def flow_at(flow, vessel, x, y, z):
