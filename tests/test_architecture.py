@@ -1,8 +1,9 @@
 """The architecture, read from the source: layers that only look down, no cycles, no private
 cross-module imports, short modules, and no file that points outside the repository.
 
-Every ``.py`` under ``planner/`` (the library) and ``microbot/`` (the command line) is parsed with :mod:`ast`; imports inside functions count the same as module-level ones,
-and relative imports are resolved against the importing module. The layer order is the one the
+Every ``.py`` under ``planner/`` (the library) and ``cli/`` (the command line, installed as the
+package ``microbot``) is parsed with :mod:`ast`; imports inside functions count the same as
+module-level ones, and relative imports are resolved against the importing module. The layer order is the one the
 README's layout section states (bottom to top)::
 
     0  planner.errors, planner.util
@@ -28,7 +29,9 @@ from functools import lru_cache
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCE_ROOTS = ("planner", "microbot")
+# Folder of the repository → the package it installs as (pyproject.toml's package-dir): modules
+# are named as they are imported, so an import of ``microbot.common`` finds ``cli/common.py``.
+SOURCE_ROOTS = {"planner": "planner", "cli": "microbot"}
 MAX_LINES = 600
 
 # The library's sub-packages by layer; ``microbot`` (if the library is ever renamed or wrapped)
@@ -51,7 +54,7 @@ CLI_LAYER = 9
 
 # Built by concatenation so this file does not match its own check.
 OUTSIDE_POINTERS = ("SPEC" + " §", "SPEC" + ".md", ".." + "/shared")
-POINTER_SCOPES = ("planner", "microbot", "tests", "benchmarks", "docs", "README.md")
+POINTER_SCOPES = ("planner", "cli", "tests", "benchmarks", "docs", "README.md")
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,7 @@ class Import:
 
 def _module_name(path: Path) -> str:
     parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    parts[0] = SOURCE_ROOTS[parts[0]]
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(parts)
@@ -166,7 +170,7 @@ def import_graph() -> dict[str, set[str]]:
 def test_the_scan_sees_the_project():
     modules = source_files()
     assert "planner.hierarchy" in modules and "microbot.main" in modules
-    unknown = sorted(m for m in modules if _package_key(m) is None and m not in SOURCE_ROOTS)
+    unknown = sorted(m for m in modules if _package_key(m) is None and m not in SOURCE_ROOTS.values())
     assert not unknown, f"modules outside every layer (add them to the layer table): {unknown}"
     # A function-level import is seen: the scan must find more than the module-level ones.
     assert len(all_imports()) > len(modules)

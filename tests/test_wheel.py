@@ -53,8 +53,10 @@ def test_every_package_of_the_tree_is_listed_for_the_wheel():
     import tomllib
 
     listed = set(tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
-    tree = {str(p.parent.relative_to(REPO)).replace("/", ".")
-            for root in ("planner", "microbot") for p in (REPO / root).rglob("__init__.py")}
+    # cli/ installs as the package microbot (pyproject.toml's package-dir).
+    tree = {".".join((name, *p.parent.relative_to(REPO / root).parts))
+            for root, name in (("planner", "planner"), ("cli", "microbot"))
+            for p in (REPO / root).rglob("__init__.py")}
     assert tree <= listed, f"packages missing from pyproject.toml: {sorted(tree - listed)}"
 
 

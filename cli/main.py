@@ -1,5 +1,5 @@
-"""The microbot command line (Typer). Each command lives in microbot/commands/ and calls the
-library."""
+"""The microbot command line (Typer). Each command lives in cli/commands/ (the package
+``microbot.commands`` once installed) and calls the library."""
 
 from __future__ import annotations
 
