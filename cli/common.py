@@ -85,12 +85,6 @@ def check_choice(value: Optional[str], choices: tuple, option: str) -> None:
              if len(choices) > 1 else f"{option}: expected {choices[0]} (got {value!r})")
 
 
-def check_local_detour(local_detour: Optional[str]) -> None:
-    from planner.local.policy_io import LOCAL_DETOURS
-
-    check_choice(local_detour, LOCAL_DETOURS, "--local-detour")
-
-
 def check_executor(backend: Optional[str], workers: Optional[int],
                    option: str = "--backend") -> None:
     """The executor's name and worker count, as sweep commands take them."""
@@ -116,26 +110,29 @@ def check_flight(controller: str, max_steps: int, seed: int, movie: bool,
         fail("--movie: needs --out DIR to write the movie into")
 
 
-def check_proxy(proxy: str) -> None:
-    from planner.hierarchy import PROXY_RULES
+def loop_config(**knobs):
+    """The :class:`~planner.hierarchy.LoopConfig` of a command's options, made before any slow
+    work.
 
-    check_choice(proxy, PROXY_RULES, "--proxy")
+    Parameters
+    ----------
+    **knobs
+        ``LoopConfig`` fields as the options give them (``proxy=``, ``global_map=``,
+        ``replan_every=``, ``local_detour=``, ``lookahead=``, ``spacing=``, ``max_steps=``).
 
+    Returns
+    -------
+    LoopConfig
+        Checked by its own ``__post_init__``; a bad knob exits 2 with that check's message
+        under the option's name (``--replan-every: must be >= 0 (got -1)``).
+    """
+    from planner.errors import LoopConfigError
+    from planner.hierarchy import LoopConfig
 
-def check_global_map(global_map: str) -> None:
-    from planner.hierarchy import GLOBAL_MAPS
-
-    check_choice(global_map, GLOBAL_MAPS, "--global-map")
-
-
-def replan_steps(replan_every: Optional[int]) -> Optional[int]:
-    """``--replan-every`` as the loop stores it (None: the loop's default, 10 among moving
-    cells that the global layer knows, else 0)."""
-    if replan_every is None:
-        return None
-    if replan_every < 0:
-        fail(f"--replan-every: must be >= 0 (got {replan_every})")
-    return int(replan_every)
+    try:
+        return LoopConfig(**knobs)
+    except LoopConfigError as exc:  # its message starts with the knob as the option spells it
+        fail(f"--{exc}")
 
 
 def parse_vector(text: Optional[str], option: str, size: int = 3) -> Optional[tuple[float, ...]]:

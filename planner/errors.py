@@ -24,3 +24,9 @@ class PlanningError(MicrobotError):
 
 class ModelError(MicrobotError):
     """A policy file is missing, corrupt, unsafe or built for another network."""
+
+
+class LoopConfigError(MicrobotError, ValueError):
+    """A knob of the hierarchical loop (:class:`planner.hierarchy.LoopConfig`) is out of range;
+    the message starts with the knob as the command line spells the option, e.g.
+    ``replan-every: must be >= 0 (got -1)``."""

@@ -26,20 +26,21 @@ the target for the whole budget.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
 
 from planner.config import SceneSpec
-from planner.errors import PlanningError
+from planner.errors import LoopConfigError, PlanningError
 from planner.geometry.placement import random_unit_vectors
 from planner.geometry.world import World
 from planner.global_planner.planner import GlobalPlan, GlobalPlanner
 from planner.global_planner.replanning import Replanner
 from planner.global_planner.waypoints import ProxyWaypoints
 from planner.local.controllers import make_controller
-from planner.local.policy_io import Policy
+from planner.local.policy_io import LOCAL_DETOURS, Policy
 from planner.sim.dynamics import RobotState, Simulator
 from planner.sim.moving_cells import moving_cells_for
 
@@ -49,7 +50,14 @@ SUCCESS_RADIUS = 2.0
 
 @dataclass
 class LoopConfig:
-    """Knobs of the hierarchical loop."""
+    """Knobs of the hierarchical loop, checked once when it is made.
+
+    Raises
+    ------
+    LoopConfigError
+        A knob out of range or not one of its choices; the message starts with the knob's
+        name as the command line spells the option (``replan-every: must be >= 0 (got -1)``).
+    """
 
     max_steps: int = 500
     """Control-step budget."""
@@ -72,8 +80,7 @@ class LoopConfig:
     same, but when a cell or the wall stands between the robot and that point, the farthest
     path point before it that the robot reaches in a straight line, judged by what the global
     layer knows (:attr:`global_map`). A proxy hidden behind a cell pins a robot against it
-    (greedy and policy alike); on the straight and curved suites with 10 % cells ``sight``
-    turned every failed run into an arrival and cut collisions 7–16×."""
+    (greedy and policy alike); docs/method.md §6 gives what ``sight`` measured on the suites."""
     global_map: str = "cells"
     """What the global layer knows (docs/method.md §6): ``cells`` (the paper's setting) plans
     around every cell; ``vessel`` plans on the vessel alone, as if the cells were never
@@ -94,17 +101,55 @@ class LoopConfig:
     :mod:`planner.local.detour`); None, the default: the controller's own (the policy file's,
     ``none`` for greedy and potential)."""
 
+    def __post_init__(self) -> None:
+        # One check here, so the loop, the evaluation and the command line need none of their
+        # own (and cannot drift apart).
+        def name(knob: str) -> str:
+            return knob.replace("_", "-")
+
+        def whole(knob: str, low: int) -> None:
+            value = getattr(self, knob)
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+                raise LoopConfigError(f"{name(knob)}: must be a whole number (got {value!r})")
+            if value < low:
+                raise LoopConfigError(f"{name(knob)}: must be >= {low} (got {value})")
+            setattr(self, knob, int(value))
+
+        def positive(knob: str, allow_zero: bool = False) -> None:
+            value = getattr(self, knob)
+            ok = (isinstance(value, numbers.Real) and not isinstance(value, bool)
+                  and math.isfinite(value) and (value >= 0 if allow_zero else value > 0))
+            if not ok:
+                raise LoopConfigError(f"{name(knob)}: must be {'>= 0' if allow_zero else '> 0'} "
+                                      f"(got {value!r})")
+
+        def one_of(knob: str, choices: tuple, optional: bool = False) -> None:
+            value = getattr(self, knob)
+            if not (value in choices or (optional and value is None)):
+                raise LoopConfigError(f"{name(knob)}: expected {', '.join(choices[:-1])} or "
+                                      f"{choices[-1]} (got {value!r})")
+
+        whole("max_steps", 0)
+        whole("stall_steps", 1)
+        whole("full_replan_every", 1)
+        if self.replan_every is not None:
+            whole("replan_every", 0)
+        for knob in ("lookahead", "spacing", "stray_distance", "success_radius",
+                     "replan_window"):
+            positive(knob)
+        positive("stall_advance", allow_zero=True)
+        one_of("proxy", PROXY_RULES)
+        one_of("global_map", GLOBAL_MAPS)
+        one_of("local_detour", LOCAL_DETOURS, optional=True)
+
     def replan_period(self, moving: bool) -> int:
         """Control steps between periodic re-plans (0: none)."""
         if self.replan_every is not None:
-            return int(self.replan_every)
+            return self.replan_every
         return MOVING_REPLAN_EVERY if moving and self.global_map == "cells" else 0
 
     def known_world(self, world: World) -> World:
         """The world the global layer plans in: ``world`` itself, or its vessel alone."""
-        if self.global_map not in GLOBAL_MAPS:
-            raise ValueError(f"global_map must be one of {', '.join(GLOBAL_MAPS)} "
-                             f"(got {self.global_map!r})")
         return world if self.global_map == "cells" else world.vessel_only
 
     def proxies(self, world: World, guide, sight=None) -> ProxyWaypoints:
@@ -115,9 +160,6 @@ class LoopConfig:
         ``sight`` replaces the ``sight`` test (points (..., 3) -> clear), e.g. one that looks
         at the cells where they are now.
         """
-        if self.proxy not in PROXY_RULES:
-            raise ValueError(f"proxy must be one of {', '.join(PROXY_RULES)} "
-                             f"(got {self.proxy!r})")
         clear = None
         if self.proxy == "sight":
             clear = self.known_world(world).feasible if sight is None else sight

@@ -178,8 +178,8 @@ def test_the_vessel_map_plans_through_the_cells_and_the_robot_still_meets_them(b
     assert np.abs(proxies[:, :2]).max() < 0.5 and proxies[:, 2].max() > 33.0
     assert not world.feasible(np.array([[0.0, 0.0, 30.0]]))[0]
     assert through.collisions > around.collisions  # it ran into what it was not told of
-    with pytest.raises(ValueError, match="global_map"):
-        LoopConfig(global_map="none").known_world(world)
+    with pytest.raises(ValueError, match="global-map: expected cells or vessel"):
+        LoopConfig(global_map="none")  # refused when made, before any world is planned
 
 
 def test_sight_proxies_are_judged_by_the_map_the_global_layer_has(blocked_vessel):
@@ -241,4 +241,39 @@ def test_plan_cli_takes_the_global_map_and_reports_turns(tmp_path):
                         (["--controller", "blind"], "--controller: expected policy, greedy or "
                                                     "potential")]:
         res = runner.invoke(app, ["plan", "--vessel", str(path), "--json"] + args)
+        assert res.exit_code == 2 and words in res.stderr and res.stdout == "", res.output
+
+
+@pytest.mark.parametrize("knobs, words", [
+    ({"proxy": "ahead"}, "proxy: expected sight or lookahead (got 'ahead')"),
+    ({"global_map": "none"}, "global-map: expected cells or vessel (got 'none')"),
+    ({"local_detour": "maybe"}, "local-detour: expected none or sensor (got 'maybe')"),
+    ({"replan_every": -1}, "replan-every: must be >= 0 (got -1)"),
+    ({"replan_every": 2.5}, "replan-every: must be a whole number (got 2.5)"),
+    ({"max_steps": -1}, "max-steps: must be >= 0 (got -1)"),
+    ({"lookahead": 0.0}, "lookahead: must be > 0 (got 0.0)"),
+    ({"spacing": float("nan")}, "spacing: must be > 0 (got nan)"),
+    ({"stall_steps": 0}, "stall-steps: must be >= 1 (got 0)"),
+])
+def test_loop_config_checks_its_own_knobs(knobs, words):
+    # One check, when the config is made, for the loop, the evaluation and every command;
+    # the error is a user's error (exit 2 on the command line) and a ValueError.
+    from planner.errors import LoopConfigError, MicrobotError
+    from planner.hierarchy import LoopConfig
+
+    with pytest.raises(LoopConfigError) as caught:
+        LoopConfig(**knobs)
+    assert str(caught.value) == words
+    assert isinstance(caught.value, (MicrobotError, ValueError))
+    assert LoopConfig(replan_every=3, local_detour="none").replan_period(moving=False) == 3
+
+
+@pytest.mark.parametrize("command", [
+    ["plan", "--vessel", "curved"], ["survey", "--vessel", "curved"], ["evaluate"]])
+def test_every_command_words_a_bad_loop_option_alike(command):
+    for args, words in [(["--proxy", "x"], "--proxy: expected sight or lookahead (got 'x')"),
+                        (["--lookahead", "0"] if command[0] != "evaluate" else
+                         ["--spacing", "0"], "must be > 0 (got 0.0)"),
+                        (["--replan-every", "-3"], "--replan-every: must be >= 0 (got -3)")]:
+        res = runner.invoke(app, command + args + ["--json"])
         assert res.exit_code == 2 and words in res.stderr and res.stdout == "", res.output

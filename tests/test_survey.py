@@ -17,10 +17,10 @@ from planner.geometry.world import World
 from planner.global_planner.planner import GlobalPlanner
 from planner.global_planner.waypoints import ProxyWaypoints
 from planner.sim.frame import local_frame
+from planner.errors import LoopConfigError
 from planner.hierarchy import LoopConfig
-from planner.survey import (SurveyConfig, SurveyError, build_legs, cell_grid, component_mask,
-                            grid_waypoints, order_tour, place_stops, plan_order, run_survey,
-                            sensor_coverage)
+from planner.survey import (SurveyConfig, build_legs, cell_grid, component_mask, grid_waypoints,
+                            order_tour, place_stops, plan_order, run_survey, sensor_coverage)
 
 runner = CliRunner()
 
@@ -141,8 +141,8 @@ def test_the_survey_flies_the_loops_knobs_with_its_own_budget_and_radius():
     assert (loop.max_steps, loop.success_radius) == (77, 4.0)
     assert (loop.lookahead, loop.stall_steps, loop.stray_distance) == (9.0, 5, 7.0)
     assert SurveyConfig().flight_loop().lookahead == LoopConfig().lookahead
-    with pytest.raises(SurveyError, match="lookahead"):
-        SurveyConfig(loop=LoopConfig(lookahead=0.0)).validate()
+    with pytest.raises(LoopConfigError, match="lookahead: must be > 0"):
+        SurveyConfig(loop=LoopConfig(lookahead=0.0))  # the loop checks its own knobs
 
 
 def test_order_tour_finds_the_short_way_along_a_line():

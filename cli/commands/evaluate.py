@@ -9,9 +9,8 @@ import typer
 
 from microbot.common import (EXECUTOR_HELP, GLOBAL_MAP_OPTION, JSON_HELP, LOCAL_DETOUR_OPTION,
                              MODEL_OPTION, PROXY_OPTION, RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION,
-                             WORKERS_OPTION, check_executor, check_global_map, check_local_detour,
-                             check_proxy, check_writable_dir, command, emit, fail, out,
-                             print_whole, progress, replan_steps)
+                             WORKERS_OPTION, check_executor, check_writable_dir, command, emit,
+                             fail, loop_config, out, print_whole, progress)
 
 #: ``--controller`` choices and the controllers each one flies.
 CONTROLLER_SETS = {
@@ -99,12 +98,8 @@ def evaluate(
     if seeds is not None and seeds < 1:
         fail(f"--seeds: must be >= 1 (got {seeds})")
     check_executor(backend, workers)
-    if spacing <= 0:
-        fail(f"--spacing: must be > 0 (got {spacing})")
-    check_proxy(proxy)
-    check_global_map(global_map)
-    replans = replan_steps(replan_every)
-    check_local_detour(local_detour)
+    loop = loop_config(spacing=spacing, proxy=proxy, global_map=global_map,
+                       replan_every=replan_every, local_detour=local_detour)
     check_writable_dir(out_dir)
     controllers = CONTROLLER_SETS[controller]
     if "policy" in controllers:
@@ -114,11 +109,9 @@ def evaluate(
     cases = [c for name in names for c in SUITES[name].cases(seeds)]
     with progress(as_json) as bar:
         task = bar.add_task("evaluating", total=len(cases))
-        rows = evaluate_cases(cases, controllers, str(model) if model else None, spacing,
+        rows = evaluate_cases(cases, controllers, str(model) if model else None, loop,
                               on_result=lambda _: bar.advance(task), backend=backend,
-                              workers=workers, ray_address=ray_address, proxy=proxy,
-                              global_map=global_map, replan_every=replans,
-                              local_detour=local_detour)
+                              workers=workers, ray_address=ray_address)
     result = {"suites": summarise(rows)}
     if out_dir is not None:
         import json

@@ -8,11 +8,10 @@ from typing import Optional
 import typer
 
 from microbot.common import (CONTROLLER_OPTION, GLOBAL_MAP_OPTION, JSON_HELP, LOCAL_DETOUR_OPTION,
-                        LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION, PROXY_OPTION,
-                        REPLAN_EVERY_OPTION, SEED_OPTION, SPACING_OPTION, VESSEL_HELP,
-                        check_flight, check_global_map, check_local_detour, check_positive,
-                        check_proxy, check_writable_dir, command, emit, fail, out, parse_vector,
-                        progress, replan_steps)
+                             LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION, PROXY_OPTION,
+                             REPLAN_EVERY_OPTION, SEED_OPTION, SPACING_OPTION, VESSEL_HELP,
+                             check_flight, check_writable_dir, command, emit, fail, loop_config,
+                             out, parse_vector, progress)
 from microbot.scenes import build_world, scene_with_overrides
 
 
@@ -52,15 +51,12 @@ def plan(
     vessel the lattice and its path ignore the cells (path_length is then the length through
     them).
     """
-    from planner.hierarchy import LoopConfig, run_hierarchical
+    from planner.hierarchy import run_hierarchical
 
     check_flight(controller, max_steps, seed, movie, out_dir)
-    check_positive(spacing, "--spacing")
-    check_positive(lookahead, "--lookahead")
-    check_proxy(proxy)
-    check_global_map(global_map)
-    replans = replan_steps(replan_every)
-    check_local_detour(local_detour)
+    loop = loop_config(max_steps=max_steps, lookahead=lookahead, spacing=spacing, proxy=proxy,
+                       global_map=global_map, replan_every=replan_every,
+                       local_detour=local_detour)
     check_writable_dir(out_dir)
     spec = scene_with_overrides(vessel, parse_vector(start, "--start"),
                                 parse_vector(target, "--target"))
@@ -73,8 +69,6 @@ def plan(
     reason = world.why_infeasible(spec.target)
     if reason:
         fail(f"target {tuple(spec.target)} is {reason}")
-    loop = LoopConfig(max_steps=max_steps, lookahead=lookahead, spacing=spacing, proxy=proxy,
-                      global_map=global_map, replan_every=replans, local_detour=local_detour)
     with progress(as_json) as bar:
         # The lattice and Dijkstra come first (seconds on big vessels), then the flight.
         task = bar.add_task("planning the global path", total=max_steps)

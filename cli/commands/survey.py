@@ -11,9 +11,8 @@ from microbot.common import (CONTROLLER_OPTION, EXECUTOR_HELP, GLOBAL_MAP_OPTION
                              LOCAL_DETOUR_OPTION, LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION,
                              PROXY_OPTION, RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION, SEED_OPTION,
                              SPACING_OPTION, VESSEL_HELP, WORKERS_OPTION, check_choice,
-                             check_executor, check_flight, check_global_map, check_local_detour,
-                             check_positive, check_proxy, check_writable_dir, command, emit, fail,
-                             out, parse_vector, progress, replan_steps)
+                             check_executor, check_flight, check_positive, check_writable_dir,
+                             command, emit, fail, loop_config, out, parse_vector, progress)
 from microbot.scenes import build_world, refuse_moving_cells, scene_with_overrides
 
 
@@ -63,18 +62,14 @@ def survey(
     v_sp, the time a robot that never turns, bumps or drifts would need. Lengths in a, times
     in τ.
     """
-    from planner.hierarchy import LoopConfig
     from planner.survey import PATTERNS, SurveyConfig, SurveyError, run_survey
 
     check_choice(pattern, PATTERNS, "--pattern")
     check_flight(controller, max_steps, seed, movie, out_dir)
-    check_proxy(proxy)
-    check_global_map(global_map)
-    replans = replan_steps(replan_every)
-    check_local_detour(local_detour)
+    loop = loop_config(lookahead=lookahead, spacing=spacing, proxy=proxy, global_map=global_map,
+                       replan_every=replan_every, local_detour=local_detour)
     for value, name in ((waypoint_spacing, "--waypoint-spacing"),
-                        (visit_radius, "--visit-radius"), (spacing, "--spacing"),
-                        (lookahead, "--lookahead")):
+                        (visit_radius, "--visit-radius")):
         check_positive(value, name)
     check_executor(backend, workers)
     if seeds is not None and seeds < 1:
@@ -85,10 +80,7 @@ def survey(
         fail("--movie: films one survey; drop --seeds (or run the seed you want alone)")
     check_writable_dir(out_dir)
     config = SurveyConfig(pattern=pattern, max_steps=max_steps,
-                          waypoint_spacing=waypoint_spacing, visit_radius=visit_radius,
-                          loop=LoopConfig(lookahead=lookahead, spacing=spacing, proxy=proxy,
-                                          global_map=global_map, replan_every=replans,
-                                          local_detour=local_detour))
+                          waypoint_spacing=waypoint_spacing, visit_radius=visit_radius, loop=loop)
     try:
         config.validate()
     except SurveyError as exc:  # name the option as the user typed it

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import functools
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Iterable, Optional
 
@@ -28,23 +29,25 @@ def cached_policy(path: Optional[str]):
     return load_policy(path)
 
 
-def case_loop(case: Case, proxy: str = "sight", global_map: str = "cells",
-              replan_every: Optional[int] = None,
-              local_detour: Optional[str] = None) -> LoopConfig:
-    """The loop a case flies: its own proxy rule or global map (the sensing suites') wins."""
-    return LoopConfig(max_steps=case.max_steps, proxy=case.proxy or proxy,
-                      global_map=case.global_map or global_map, replan_every=replan_every,
-                      local_detour=local_detour)
+def case_loop(case: Case, loop: Optional[LoopConfig] = None) -> LoopConfig:
+    """The loop a case flies: ``loop`` (default: ``LoopConfig()``) with the case's step
+    budget, and the case's own proxy rule or global map (the sensing suites') where it has
+    one."""
+    loop = loop or LoopConfig()
+    return replace(loop, max_steps=case.max_steps, proxy=case.proxy or loop.proxy,
+                   global_map=case.global_map or loop.global_map)
 
 
 def fly_case(case: Case, controllers: tuple[str, ...], loop: LoopConfig,
-             model: Optional[str] = None, spacing: float = 1.0,
+             model: Optional[str] = None,
              record: bool = False) -> tuple[World, list[RunResult]]:
     """The case's world and one :class:`~planner.hierarchy.RunResult` per controller flown
-    under ``loop`` (:func:`case_loop`), with its step-by-step record when ``record``."""
+    under ``loop`` (:func:`case_loop`; its ``spacing`` is the lattice's), with its
+    step-by-step record when ``record``."""
     import torch
 
     torch.set_num_threads(1)
+    spacing = loop.spacing
     world = World.from_scene(case.scene, keep_clear=keep_clear(case))
     planner = GlobalPlanner.build(loop.known_world(world), spacing,
                                   endpoints=(case.scene.start, case.scene.target))
@@ -64,36 +67,37 @@ def fly_case(case: Case, controllers: tuple[str, ...], loop: LoopConfig,
 
 
 def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = None,
-             spacing: float = 1.0, proxy: str = "sight", global_map: str = "cells",
-             replan_every: Optional[int] = None,
-             local_detour: Optional[str] = None) -> list[dict]:
+             loop: Optional[LoopConfig] = None) -> list[dict]:
     """Rows (one per controller) of one case. A pure function of its arguments.
 
-    ``proxy``, ``global_map``, ``replan_every`` and ``local_detour`` are those of
-    :class:`planner.hierarchy.LoopConfig`; a case's own proxy rule or global map (the sensing
-    suites') wins over ``proxy`` and ``global_map``.
+    Parameters
+    ----------
+    case : Case
+    controllers : tuple of str
+    model : str, optional
+        The policy file (None: the shipped one), for the ``policy`` controller.
+    loop : LoopConfig, optional
+        The loop every case flies (lattice spacing, proxy rule, global map, re-plan interval,
+        local detour; default ``LoopConfig()``); :func:`case_loop` sets the case's budget, and
+        a case's own proxy rule or global map (the sensing suites') wins.
     """
-    loop = case_loop(case, proxy, global_map, replan_every, local_detour)
-    _, results = fly_case(case, controllers, loop, model, spacing)
+    loop = case_loop(case, loop)
+    _, results = fly_case(case, controllers, loop, model)
     return [{"suite": case.suite, "config": case.config, "group": group_of(case),
              "seed": case.seed, **result.summary(), "global_map": loop.global_map,
              "proxy": loop.proxy} for result in results]
 
 
 def evaluate_cases(cases: Iterable[Case], controllers: tuple[str, ...],
-                   model: Optional[str] = None, spacing: float = 1.0,
+                   model: Optional[str] = None, loop: Optional[LoopConfig] = None,
                    on_result: Optional[Callable[[list[dict]], None]] = None,
                    backend: str = "serial", workers: Optional[int] = None,
-                   ray_address: Optional[str] = None, proxy: str = "sight",
-                   global_map: str = "cells", replan_every: Optional[int] = None,
-                   local_detour: Optional[str] = None) -> list[dict]:
-    """All rows of all cases, in case order, whichever backend runs them (arguments as
-    :func:`run_case`)."""
+                   ray_address: Optional[str] = None) -> list[dict]:
+    """All rows of all cases, in case order, whichever backend runs them (``model`` and
+    ``loop`` as :func:`run_case`)."""
     from planner.evaluation.executors import run_jobs
 
-    job = functools.partial(run_case, controllers=controllers, model=model, spacing=spacing,
-                            proxy=proxy, global_map=global_map, replan_every=replan_every,
-                            local_detour=local_detour)
+    job = functools.partial(run_case, controllers=controllers, model=model, loop=loop)
     results = run_jobs(job, list(cases), backend, workers, ray_address,
                        name=lambda c: f"{c.name} seed {c.seed}", on_result=on_result)
     return [row for case_rows in results for row in case_rows]

@@ -87,8 +87,8 @@ class SurveyConfig:
                               f"(got {self.pattern!r})")
         if int(self.max_steps) != self.max_steps or self.max_steps < 0:
             raise SurveyError(f"max-steps: must be a whole number >= 0 (got {self.max_steps})")
+        # The loop's own knobs (lookahead, spacing, …) were checked when it was made.
         for name, value in (("visit_radius", self.visit_radius),
-                            ("lookahead", self.loop.lookahead), ("spacing", self.loop.spacing),
                             ("sensor_pixel", self.sensor_pixel)):
             if not (math.isfinite(value) and value > 0):
                 raise SurveyError(f"{name.replace('_', '-')}: must be > 0 (got {value:g})")
