@@ -122,6 +122,17 @@ def test_evaluate_summary_is_the_statistics_of_its_rows(tmp_path):
                for r in rows]
     by_controller = {s["controller"]: s for s in result["suites"]}
     assert sorted(by_controller) == ["greedy", "policy", "potential"]
+    # Each row names what flew: the shipped policy by file and content hash, its own detour.
+    import hashlib
+
+    from planner.local.policy_io import load_policy
+    from planner.util.resources import default_policy_path
+
+    shipped = default_policy_path()
+    flown = {r["controller"]: (r["model"], r["model_hash"], r["local_detour"]) for r in rows}
+    digest = hashlib.sha256(shipped.read_bytes()).hexdigest()[:12]
+    assert flown["policy"] == (str(shipped), digest, load_policy(None).local_detour)
+    assert flown["greedy"] == flown["potential"] == ("", "", "none")
     for controller, suite in by_controller.items():
         mine = [r for r in records if r["controller"] == controller]
         for key, value in summary_stats(mine).items():
@@ -188,3 +199,66 @@ def test_compare_runs_script_pairs_two_evaluations(tmp_path):
     bad = subprocess.run([sys.executable, str(root / "scripts" / "compare_runs.py"), str(a),
                           str(tmp_path / "missing.csv")], capture_output=True, text=True)
     assert bad.returncode == 2 and bad.stderr.startswith("error:")
+
+
+def test_runs_csv_records_what_flew_and_every_result(tmp_path):
+    from planner.evaluation.runner import ROW_COLUMNS
+
+    out = tmp_path / "eval"
+    res = CliRunner().invoke(app, ["evaluate", "--suite", "free-8", "--seeds", "1",
+                                   "--controller", "greedy", "--proxy", "lookahead", "--out",
+                                   str(out), "--json"])
+    assert res.exit_code == 0, res.output
+    with open(out / "runs.csv", newline="") as fh:
+        reader = csv.DictReader(fh)
+        header, rows = reader.fieldnames, list(reader)
+    assert header == ROW_COLUMNS  # the old columns first, in their old order, then the new
+    assert header[:19] == ["suite", "config", "group", "seed", "controller", "reached", "steps",
+                           "time", "final_distance", "path_length", "lattice_length",
+                           "time_ratio", "collisions", "replans", "trajectory_length",
+                           "turn_per_step", "pushes", "global_map", "proxy"]
+    assert len(rows) == 8
+    for r in rows:
+        assert (r["suite"], r["seed"], r["controller"]) == ("free-8", "0", "greedy")
+        assert (r["model"], r["model_hash"], r["local_detour"]) == ("", "", "none")
+        assert (r["global_map"], r["proxy"], r["replan_every"], r["flow_knowledge"]) == (
+            "cells", "lookahead", "0", "exact")
+        assert r["reached"] == "True" and int(r["steps"]) > 0 and float(r["time_ratio"]) > 0
+        assert int(r["collisions"]) >= 0 and int(r["pushes"]) >= 0
+        assert r["detour_steps"] == "0" and float(r["turn_per_step"]) >= 0
+    # scripts/compare_runs.py reads the new file, and one written with the old columns only.
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    old = tmp_path / "old.csv"
+    with open(old, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=header[:19], extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    script = Path(__file__).resolve().parents[1] / "scripts" / "compare_runs.py"
+    res = subprocess.run([sys.executable, str(script), str(out / "runs.csv"), str(old)],
+                         capture_output=True, text=True, check=True)
+    assert res.stdout.splitlines()[1].split() == ["free-8", "+0", "8", "+0.0000", "0.0000"]
+
+
+def test_rows_record_the_effective_detour_and_replan_interval():
+    from planner.evaluation.runner import flown_with
+    from planner.hierarchy import MOVING_REPLAN_EVERY, LoopConfig
+
+    case = next(SUITES["free-8"].cases(runs=1))
+    (row,) = run_case(case, ("greedy",),
+                      loop=LoopConfig(local_detour="sensor", replan_every=7))
+    assert (row["local_detour"], row["replan_every"]) == ("sensor", 7)
+    # Among moving cells the default interval depends on the map the case plans on.
+    interval = {c.global_map: flown_with(c, "greedy", case_loop(c))["replan_every"]
+                for c in SUITES["moving"].cases(runs=1)}
+    assert interval == {"cells": MOVING_REPLAN_EVERY, "vessel": 0}
+
+
+def test_table_columns_come_from_the_rows():
+    from planner.util.table_columns import columns_of
+
+    rows = [{"b": 1, "extra": 2, "a": 3}, {"a": 4, "later": 5}]
+    assert columns_of(rows, ["a", "b", "c"]) == ["a", "b", "extra", "later"]
+    assert columns_of([], ["a", "b"]) == ["a", "b"]

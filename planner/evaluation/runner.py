@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import functools
+import hashlib
 from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Iterable, Optional
@@ -16,9 +17,19 @@ from planner.geometry.world import World
 from planner.global_planner.planner import GlobalPlanner
 from planner.hierarchy import LoopConfig, RunResult, run_hierarchical
 
+#: The documented columns of runs.csv, in their order (docs/method.md §9): the case and the
+#: controller, the run's results, and what it flew with (global map to flow knowledge). New
+#: ones go at the end, so a reader by position keeps reading the old ones; :func:`write_rows`
+#: adds any other key a row carries after these.
 ROW_COLUMNS = ["suite", "config", "group", "seed", "controller", "reached", "steps", "time",
                "final_distance", "path_length", "lattice_length", "time_ratio", "collisions",
-               "replans", "trajectory_length", "turn_per_step", "pushes", "global_map", "proxy"]
+               "replans", "trajectory_length", "turn_per_step", "pushes", "global_map", "proxy",
+               "model", "model_hash", "local_detour", "replan_every", "flow_knowledge",
+               "detour_steps"]
+
+#: What the global layer knows of the flow: the exact field, for now (a row records it so that
+#: runs with a flow the robot only estimates can be told apart later).
+FLOW_KNOWLEDGE = "exact"
 
 
 @functools.lru_cache(maxsize=4)
@@ -27,6 +38,37 @@ def cached_policy(path: Optional[str]):
     from planner.local.policy_io import load_policy
 
     return load_policy(path)
+
+
+@functools.lru_cache(maxsize=4)
+def model_identity(path: Optional[str]) -> tuple[str, str]:
+    """The policy file at ``path`` (None: the shipped one) and the first 12 hex digits of the
+    sha256 of its bytes: the name can stay while the weights change, the hash cannot."""
+    from planner.util.resources import default_policy_path
+
+    file = Path(path) if path else default_policy_path()
+    return str(file), hashlib.sha256(file.read_bytes()).hexdigest()[:12]
+
+
+def flown_with(case: Case, controller: str, loop: LoopConfig,
+               model: Optional[str] = None) -> dict:
+    """What a row records of how its run flew, every setting as it took effect.
+
+    ``model`` and ``model_hash`` (:func:`model_identity`; empty for greedy and potential),
+    ``local_detour`` (the override, else the policy file's own, ``none`` for greedy and
+    potential), ``global_map``, ``proxy``, ``replan_every`` (the interval the loop used: its
+    default depends on whether the cells move) and ``flow_knowledge``. ``loop`` is the case's
+    (:func:`case_loop`).
+    """
+    path, digest, own_detour = "", "", "none"
+    if controller == "policy":
+        path, digest = model_identity(model)
+        own_detour = cached_policy(model).local_detour
+    return {"model": path, "model_hash": digest,
+            "local_detour": loop.local_detour or own_detour, "global_map": loop.global_map,
+            "proxy": loop.proxy,
+            "replan_every": loop.replan_period(moving=case.scene.rbc.motion.moving),
+            "flow_knowledge": FLOW_KNOWLEDGE}
 
 
 def case_loop(case: Case, loop: Optional[LoopConfig] = None) -> LoopConfig:
@@ -84,8 +126,8 @@ def run_case(case: Case, controllers: tuple[str, ...], model: Optional[str] = No
     loop = case_loop(case, loop)
     _, results = fly_case(case, controllers, loop, model)
     return [{"suite": case.suite, "config": case.config, "group": group_of(case),
-             "seed": case.seed, **result.summary(), "global_map": loop.global_map,
-             "proxy": loop.proxy} for result in results]
+             "seed": case.seed, **result.summary(),
+             **flown_with(case, result.controller, loop, model)} for result in results]
 
 
 def evaluate_cases(cases: Iterable[Case], controllers: tuple[str, ...],
@@ -127,10 +169,13 @@ def summarise(rows: list[dict]) -> list[dict]:
 
 
 def write_rows(rows: list[dict], path: Path) -> None:
+    """runs.csv: one row per run, the :data:`ROW_COLUMNS` the rows carry, then any other key
+    of theirs (nothing a row records is dropped)."""
     from planner.util.atomic import atomic_path
+    from planner.util.table_columns import columns_of
 
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=ROW_COLUMNS, extrasaction="ignore")
+            w = csv.DictWriter(fh, fieldnames=columns_of(rows, ROW_COLUMNS))
             w.writeheader()
             w.writerows(rows)

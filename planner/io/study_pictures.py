@@ -17,8 +17,12 @@ TARGET_COLOURS = plt.cm.tab10(np.arange(8))
 
 
 def _write_rows(path: Path, rows: list[dict], columns: list[str]) -> None:
+    """``columns`` (the documented ones, in order) that the rows carry, then any other key of
+    theirs: nothing a row records is dropped; a non-finite number is an empty cell."""
+    from planner.util.table_columns import columns_of
+
     with open(path, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=columns, extrasaction="ignore")
+        w = csv.DictWriter(fh, fieldnames=columns_of(rows, columns))
         w.writeheader()
         for r in rows:
             w.writerow({k: ("" if isinstance(v, float) and not math.isfinite(v) else v)
