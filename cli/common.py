@@ -78,6 +78,16 @@ LOCAL_DETOUR_OPTION = typer.Option(None, "--local-detour", help="Override the lo
                                    "(the shipped one: sensor); none for greedy and potential.")
 
 
+#: ``--controller`` choices of ``evaluate`` and ``study``, and the controllers each one flies.
+CONTROLLER_SETS = {
+    "policy": ("policy",),
+    "greedy": ("greedy",),
+    "potential": ("potential",),
+    "both": ("policy", "greedy"),
+    "all": ("policy", "greedy", "potential"),
+}
+
+
 def check_choice(value: Optional[str], choices: tuple, option: str) -> None:
     """``value`` is one of ``choices`` (None: the option was not given), else exit 2."""
     if value is not None and value not in choices:

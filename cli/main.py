@@ -11,6 +11,7 @@ from microbot.commands.scene import scene
 from microbot.commands.scenes import scenes
 from microbot.commands.simulate import simulate
 from microbot.commands.shortest_path import shortest_path
+from microbot.commands.study import study
 from microbot.commands.survey import survey
 from microbot.commands.train import train
 
@@ -29,6 +30,7 @@ app = typer.Typer(
 )
 app.command("plan")(plan)
 app.command("evaluate")(evaluate)
+app.command("study")(study)
 app.command("scene")(scene)
 app.command("scenes")(scenes)
 app.command("simulate")(simulate)

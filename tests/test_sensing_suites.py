@@ -101,7 +101,7 @@ def test_evaluate_occluded_with_every_controller_set(tmp_path):
 
 
 def test_controller_sets():
-    from microbot.commands.evaluate import CONTROLLER_SETS
+    from microbot.common import CONTROLLER_SETS
 
     assert CONTROLLER_SETS["all"] == ("policy", "greedy", "potential")
     assert CONTROLLER_SETS["both"] == ("policy", "greedy")

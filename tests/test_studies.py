@@ -1,5 +1,6 @@
-"""`microbot evaluate --study fig6 | s4 | s5`: the pairs, the fit, the free-space grids, the
-files and the bad-input rule. Small budgets and a small vessel keep it quick."""
+"""`microbot study fig6 | s4 | s5` (and its alias `evaluate --study`): the pairs, the fit, the
+free-space grids, the files and the bad-input rule. Small budgets and a small vessel keep it
+quick."""
 
 from __future__ import annotations
 
@@ -75,7 +76,7 @@ def test_fig6_cli_writes_picture_and_table(scene_file, tmp_path):
     from PIL import Image
 
     out = tmp_path / "fig6"
-    res = runner.invoke(app, ["evaluate", "--study", "fig6", "--vessel", scene_file,
+    res = runner.invoke(app, ["study", "fig6", "--vessel", scene_file,
                               "--pairs", "3", "--controller", "greedy", "--max-steps", "150",
                               "--out", str(out), "--json"])
     assert res.exit_code == 0, res.output
@@ -112,8 +113,8 @@ def test_s4_cli_writes_the_grid(tmp_path):
     from PIL import Image
 
     out = tmp_path / "s4"
-    res = runner.invoke(app, ["evaluate", "--study", "s4", "--controller", "greedy",
-                              "--seeds", "2", "--max-steps", "40", "--out", str(out), "--json"])
+    res = runner.invoke(app, ["study", "s4", "--controller", "greedy", "--seeds", "2",
+                              "--max-steps", "40", "--out", str(out), "--json"])
     assert res.exit_code == 0, res.output
     r = json.loads(res.stdout)
     assert r["study"] == "s4" and len(r["summary"]) == 3 and "tracks" not in r
@@ -126,17 +127,35 @@ def test_s4_cli_writes_the_grid(tmp_path):
 
 
 @pytest.mark.parametrize("args, words", [
-    (["--study", "fig7"], "--study"),
-    (["--study", "fig6", "--pairs", "0"], "--pairs"),
-    (["--study", "s4", "--vessel", "data/train-r50-f10.yaml"], "--vessel"),
-    (["--study", "s5", "--max-steps", "-1"], "--max-steps"),
-    (["--study", "s4", "--suite", "free-8"], "--suite"),
-    (["--study", "s4", "--controller", "policy", "--model", "/nonexistent/p.safetensors"],
+    (["study", "fig7"], "NAME: unknown study 'fig7'; choose from fig6, s4, s5"),
+    (["study", "fig6", "--pairs", "0"], "--pairs"),
+    (["study", "s4", "--vessel", "data/train-r50-f10.yaml"], "--vessel"),
+    (["study", "s5", "--max-steps", "-1"], "--max-steps"),
+    (["study", "s4", "--controller", "policy", "--model", "/nonexistent/p.safetensors"],
      "no such model"),
+    (["study", "s4", "--controller", "every"], "--controller"),
+    # The alias: the same checks, the study named as the option, and the suites' own
+    # options refused rather than dropped.
+    (["evaluate", "--study", "fig7"], "--study: unknown study 'fig7'"),
+    (["evaluate", "--study", "s5", "--max-steps", "-1"], "--max-steps"),
+    (["evaluate", "--study", "s4", "--suite", "free-8"], "--suite"),
+    (["evaluate", "--study", "s4", "--proxy", "lookahead"], "--proxy: the studies do not"),
+    (["evaluate", "--study", "s4", "--backend", "process"], "--backend: the studies do not"),
+    (["evaluate", "--vessel", "data/train-r50-f10.yaml"], "--vessel: only the study fig6"),
 ])
 def test_bad_study_input_exits_2_and_writes_nothing(tmp_path, args, words):
     out = tmp_path / "never"
-    res = runner.invoke(app, ["evaluate", *args, "--out", str(out)])
+    res = runner.invoke(app, [*args, "--out", str(out)])
     assert res.exit_code == 2, res.output
     assert words in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+def test_evaluate_study_is_an_alias_of_study():
+    args = ["s5", "--controller", "greedy", "--seeds", "1", "--max-steps", "20", "--json"]
+    study = runner.invoke(app, ["study", *args])
+    alias = runner.invoke(app, ["evaluate", "--study", *args])
+    assert study.exit_code == alias.exit_code == 0, study.output + alias.output
+    assert json.loads(alias.stdout) == json.loads(study.stdout)
+    listed = " ".join(runner.invoke(app, ["evaluate", "--help"]).output.split())
+    assert "Alias of `microbot study NAME` (prefer that)" in listed
