@@ -6,7 +6,7 @@
 Rebuilds the world from the scene named in DIR/summary.json (cell placement is seeded, so it
 is the run's world), reads the trajectory and the shortest path from the run's CSVs, writes
 DIR/view.html with :func:`planner.io.html_view.write_html_view`, prints its size, then opens
-it in headless Chromium (tests/headless_browser.py; apt-get installs it where missing) and
+it in headless Chromium (planner/io/headless_browser.py; apt-get installs it where missing) and
 saves a screenshot. Fails if the browser saw a console error, an uncaught exception or a
 failed load.
 """
@@ -22,14 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
+from planner.config import load_scene
+from planner.geometry.world import World
+from planner.io import headless_browser as browser
+from planner.io.html_view import DIV_ID, write_html_view
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
-
-import headless_browser as browser  # noqa: E402  (tests/headless_browser.py)
-
-from planner.config import load_scene  # noqa: E402
-from planner.geometry.world import World  # noqa: E402
-from planner.io.html_view import DIV_ID, write_html_view  # noqa: E402
 
 
 def read_run(out_dir: Path):
@@ -67,7 +65,7 @@ def main() -> int:
     print(f"{page}: {page.stat().st_size / 1e6:.2f} MB, written in "
           f"{time.perf_counter() - t0:.1f} s ({len(world.cells)} cells in the world)")
 
-    exe, why = browser.find_chromium()
+    exe, why = browser.find_chromium(install=True)
     if exe is None:
         print(f"no screenshot: {why}", file=sys.stderr)
         return 1

@@ -1,8 +1,8 @@
 """The interactive HTML view: self-contained, and drawn by a real browser without errors.
 
-The browser tests run Debian's Chromium headless (tests/headless_browser.py), installing it with
-apt-get where it is missing (as root, as CI runs); they are skipped, with the reason, only
-where it cannot be installed. The network is cut off in the browser, so any remote resource
+The browser tests run Debian's Chromium headless (planner/io/headless_browser.py), installing
+it with apt-get where it is missing (as root, as CI runs); they are skipped, with the reason,
+only where it cannot be installed. The network is cut off in the browser, so any remote resource
 the page asked for would show up as a failed load.
 """
 
@@ -14,10 +14,10 @@ from html.parser import HTMLParser
 import numpy as np
 import pytest
 
-import headless_browser as browser
 from planner.config import VesselSpec
 from planner.geometry.rbc import Cells
 from planner.geometry.world import World
+from planner.io import headless_browser as browser
 from planner.io.html_view import DIV_ID, build_view, cells_near, write_html_view
 
 READY = f"document.querySelector('#{DIV_ID} .gl-container canvas') !== null"

@@ -391,8 +391,3 @@ def _cap_ends(V: np.ndarray, F: np.ndarray, caps) -> tuple:
 def clear_cache() -> None:
     """Forget every cached read (tests; a long-lived process that edits files in place)."""
     _CACHE.clear()
-
-
-def cached_count() -> int:
-    """Number of reads held by the in-process cache."""
-    return len(_CACHE)

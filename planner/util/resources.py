@@ -35,11 +35,6 @@ def scenes_folder():
     return _folder("planner.scenes", "data")
 
 
-def models_folder():
-    """The folder of the shipped policy, its model card and its training config (a Traversable)."""
-    return _folder("planner.models", "models")
-
-
 def default_policy_path() -> Path:
     """The shipped policy file (safetensors)."""
     return _file("planner.models", "models", "policy.safetensors")

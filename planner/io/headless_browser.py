@@ -1,6 +1,10 @@
-"""A real headless browser for tests: Debian's Chromium, driven over the DevTools protocol.
+"""A real headless browser, to check that a page such as the HTML view
+(:mod:`planner.io.html_view`) is drawn without errors: Debian's Chromium, driven over the
+DevTools protocol. The tests and ``benchmarks/html_view_demo.py`` use it; nothing else in the
+library does, so importing it starts no browser.
 
-:func:`find_chromium` finds Chromium or installs it with apt-get (as root, as CI runs);
+:func:`find_chromium` finds Chromium or, when asked, installs it with apt-get (as root, as CI
+runs);
 :func:`load_page` opens a local page in it, waits until it is drawn and returns the console
 errors, uncaught exceptions and failed loads it saw, with a PNG screenshot.
 
@@ -27,11 +31,13 @@ BROWSER_NAMES = ("chromium", "chromium-browser")
 APT_TIMEOUT_S = 900
 
 
-def find_chromium(install: bool = True) -> tuple[str | None, str]:
-    """The Chromium executable, installing Debian's ``chromium`` package where missing.
+def find_chromium(install: bool = False) -> tuple[str | None, str]:
+    """The Chromium executable; with ``install``, Debian's ``chromium`` package is installed
+    where it is missing.
 
     Returns ``(path, "")`` or ``(None, why it cannot be had)``. Installing needs root and
-    apt-get (as on CI and the development machines).
+    apt-get (as on CI and the development machines); it is never done unasked, since it
+    changes the machine.
     """
     for name in BROWSER_NAMES:
         found = shutil.which(name)
