@@ -25,7 +25,10 @@ from planner.config import load_scene
 from planner.geometry.world import World
 from planner.global_planner.planner import GlobalPlanner
 from planner.hierarchy import Flight, LoopConfig, time_ratio
-from planner.local.potential import PotentialController, PotentialGains
+from planner.local.controllers import CLASSICAL_VIEW, LocalController
+from planner.local.observe import Observer
+from planner.local.repulsion import PotentialGains
+from planner.local.stages import Stages
 
 ROOT = Path(__file__).resolve().parents[1]
 TRAINING = ["train-r50-f10.yaml", "train-r25-f10.yaml", "train-r12-f10.yaml"]
@@ -52,7 +55,11 @@ def fly(world, scene, plan, seed: int, loop: LoopConfig, gains: PotentialGains):
     """One run of the potential controller with ``gains``: (reached, time ratio, turn/step)."""
     start = plan.start_snap.point if plan.start_snap.feasible else plan.lattice_path[0]
     flight = Flight(world, scene, start, "greedy", seed=seed, loop=loop, record=False)
-    flight.ctrl = PotentialController(flight.sim, gains=gains)  # builds nothing from the rng
+    robot = flight.sim.robot
+    width, pixel = CLASSICAL_VIEW
+    stages = Stages("potential", robot.w_max * robot.control_dt, width, pixel, gains=gains)
+    flight.ctrl = LocalController("potential", flight.sim, stages,  # builds nothing from the rng
+                                  Observer("goal-aligned", "feasible", width, pixel))
     arrived = flight.follow(loop.proxies(world, plan), np.asarray(scene.target), plan.replan,
                             loop.success_radius, loop.max_steps)
     ratio = (time_ratio(flight.steps, scene.robot.control_dt, scene.robot.v_sp, plan.length)

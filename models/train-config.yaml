@@ -1,17 +1,18 @@
-# Residual over the potential field, gated on what is ahead (issue 11, point 4):
-#   microbot train --config models/train-config.yaml --out runs/potential
-# μ(s) = potential(s) + gate(s)·ρ·tanh(f_θ(s)) limited to the unit disk: the potential
-# controller's law computed from the same image, f_θ's output layer started at zero, and the
-# correction acting only while a voxel ahead is occupied (an empty view flies the base alone,
-# i.e. greedy). Every occluded episode is flown by a guide that knows the cell
+# The shipped policy: the local layer's three stages in the loop (issue 26), fine-tuned from
+# run C's network (models/history/policy-r3.safetensors, the same tensors as r2):
+#   microbot train --config models/train-config.yaml --out runs/staged
+#   microbot train --export runs/staged/snapshots/policy-NNNNNN.safetensors --out models
+# Where the way to the goal is blocked in the image, the network sees stage (a)'s sub-goal and
+# its bounded output is added to the potential law toward it; where clear, greedy's turn
+# (planner/local/stages.py). Every occluded episode is flown by a guide that knows the cell
 # (planner/train/guide.py), stored as demonstrations. docs/method.md §5. Any other TrainConfig
-# field keeps its default. The shipped file is this run's snapshot with the gate then set to
-# `clear` (scripts/set_residual_gate.py; models/MODEL_CARD.md).
+# field keeps its default.
+init_policy: models/history/policy-r3.safetensors
 frame: goal-aligned
 sensor_rule: feasible
 action: residual
 residual_base: potential
-residual_gate: ahead
+local_detour: sensor     # stage (a) moves the sub-goal round what blocks, as in flight
 residual_scale: 1.0      # enough authority to hold a heading ~60° off the goal line round a cell
 actor_warmup: 1000       # critic-only updates before the actor moves off the potential law
 collision_cost: 0.1      # per control step with a collision
@@ -39,4 +40,5 @@ random_action_prob: 0.1
 log_every: 100
 eval_every: 1000
 checkpoint_every: 150   # candidates to pick from by the training-world evaluation
+snapshots: true
 threads: 1

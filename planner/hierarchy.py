@@ -42,6 +42,7 @@ from planner.global_planner.waypoints import ProxyWaypoints
 from planner.local.controllers import make_controller
 from planner.local.policy_io import LOCAL_DETOURS, Policy
 from planner.sim.dynamics import RobotState, Simulator
+from planner.sim.frame import local_frame
 from planner.sim.moving_cells import moving_cells_for
 
 #: Success: within this distance of the final target, a (docs/method.md §8).
@@ -332,7 +333,7 @@ class Flight:
     @property
     def detour_steps(self) -> int:
         """Control steps in which the local detour flew a sub-goal (0 without the detour)."""
-        return int(getattr(self.ctrl, "detour_steps", 0))
+        return self.ctrl.detour_steps
 
     @property
     def turn_per_step(self) -> Optional[float]:
@@ -400,15 +401,16 @@ class Flight:
         loop = self.loop
         every = loop.replan_period(self.moving)
         self.proxy = waypoints.update(self.position)
+        self.ctrl.reset()  # a new leg: no frame carried over from the last one
         self.start_record(target)
         arrived = self.steps if self.distance(target) <= radius else None
         budget = self.steps + max(int(max_steps), 0)
         while (arrived is None or hold) and self.steps < budget:
             before = self.position.copy()
             heading = self.state.orientations[0].copy()
-            action = self.ctrl.act(self.state.positions, self.state.orientations,
+            turn = self.ctrl.turns(self.state.positions, self.state.orientations,
                                    self.proxy[None])
-            self.sim.step(self.state, action, self.rng)
+            self.sim.step_turns(self.state, turn, self.rng)
             self.pushes = int(self.state.pushes[0])
             self.steps += 1
             self.travelled += float(np.linalg.norm(self.position - before))
@@ -431,7 +433,10 @@ class Flight:
                         replanned = True
                     except PlanningError:  # a position the lattice cannot place: keep the guide
                         pass
-            self._log(action[0], target, replanned)
+            # The record keeps (w1, w2) in the authors' frame of p at the step's start, the
+            # frame `simulate --actions` takes, so a trajectory replays open loop.
+            a1, a2 = local_frame(heading[None])
+            self._log([float(turn[0] @ a1[0]), float(turn[0] @ a2[0])], target, replanned)
             if self.on_step is not None:
                 self.on_step(self.steps)
         return arrived

@@ -57,10 +57,10 @@ def files(tmp_path):
     evil.write_bytes(pickle.dumps({"actor": _Evil()}))
     paths["evil"] = evil
     from planner.local.networks import Actor, NetworkConfig
-    from planner.local.policy_io import save_policy
+    from planner.local.policy_io import Policy, save_policy
 
     other = tmp_path / "w9.safetensors"
-    save_policy(other, Actor(NetworkConfig(sensor_width=9, merge_units=16)), 2.5, 100, 100, 1)
+    save_policy(other, Policy(Actor(NetworkConfig(sensor_width=9, merge_units=16)), 2.5, 100, 100, 1))
     paths["mismatched"] = other
     blocker = tmp_path / "blocker"
     blocker.write_text("a file where a folder should go")

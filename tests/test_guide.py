@@ -11,7 +11,9 @@ from planner.config import RobotSpec
 from planner.sim.dynamics import RobotState, Simulator
 from planner.sim.frame import goal_aligned_frame
 from planner.train.env import scene_world
-from planner.train.guide import PathGuide, detour_directions, turn_actions
+from planner.local.steering import turn_toward
+from planner.sim.frame import frame_components
+from planner.train.guide import PathGuide, detour_directions
 from planner.train.replay import HindsightReplay
 from planner.train.tasks import occluded_world, sample_blocked, sample_occluded, segment_blocked
 
@@ -30,8 +32,8 @@ def test_guide_flies_round_the_occluding_cell():
     for _ in range(60):
         p = state.orientations
         e1, e2 = goal_aligned_frame(p, goal - state.positions, e1)
-        a = turn_actions(detour_directions(state.positions, goal, centres, scales), p, e1, e2,
-                         2.0)
+        toward = detour_directions(state.positions, goal, centres, scales)
+        a = turn_toward(frame_components(toward, p, e1, e2), 2.0)
         a[arrived] = 0.0
         sim.step_turns(state, a[:, :1] * e1 + a[:, 1:] * e2, rng)
         arrived |= np.linalg.norm(state.positions - goal, axis=1) < 2.0
@@ -57,7 +59,8 @@ def test_path_guide_flies_blocked_vessel_tasks_round_the_cells():
     for _ in range(100):
         p = state.orientations
         e1, e2 = goal_aligned_frame(p, target - state.positions, e1)
-        a = turn_actions(guide.directions(slots, state.positions), p, e1, e2, 2.0)
+        toward = guide.directions(slots, state.positions)
+        a = turn_toward(frame_components(toward, p, e1, e2), 2.0)
         a[arrived] = 0.0
         sim.step_turns(state, a[:, :1] * e1 + a[:, 1:] * e2, rng)
         arrived |= np.linalg.norm(state.positions - target, axis=1) < 2.0
@@ -72,7 +75,7 @@ def test_guide_aims_at_the_rim_then_at_the_goal():
     assert np.allclose(past, g - [[12.0, 0.0, 6.0]])
     # the deadbeat turn: half a turn's worth (1 rad of 2) toward a direction 1 rad off p
     p, e1, e2 = np.array([[0.0, 0.0, 1.0]]), np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]])
-    a = turn_actions([[np.sin(1.0), 0.0, np.cos(1.0)]], p, e1, e2, 2.0)
+    a = turn_toward(frame_components([[np.sin(1.0), 0.0, np.cos(1.0)]], p, e1, e2), 2.0)
     assert np.allclose(a, [[0.5, 0.0]])
 
 
@@ -109,10 +112,11 @@ def test_behaviour_cloning_is_q_filtered():
         pi = agent.actor(img, goal)
         q_pi = agent.critic.head(feats, goal, pi)
     action = pi + 0.5
-    base = policy_loss(agent, img, goal, feats, cfg)
+    stage = agent.stages.inputs(img.numpy(), goal.numpy()).tensors(agent.device)
+    base = policy_loss(agent, img, goal, stage, feats, cfg)
     mask = torch.tensor([1.0, 1.0, 0.0, 0.0])
-    rated_below = policy_loss(agent, img, goal, feats, cfg, (mask, action, q_pi - 1.0))
-    rated_above = policy_loss(agent, img, goal, feats, cfg, (mask, action, q_pi + 1.0))
+    rated_below = policy_loss(agent, img, goal, stage, feats, cfg, (mask, action, q_pi - 1.0))
+    rated_above = policy_loss(agent, img, goal, stage, feats, cfg, (mask, action, q_pi + 1.0))
     assert torch.isclose(rated_below, base)  # the critic prefers the actor: no cloning
     assert torch.isclose(rated_above - base, torch.tensor(2 * (2 * 0.5**2) / 4))  # two of four, 0.5 off on both axes
 

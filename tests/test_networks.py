@@ -11,7 +11,7 @@ import torch
 
 from planner.errors import ModelError
 from planner.local.networks import Actor, Critic, NetworkConfig, binary_patterns, parameter_count
-from planner.local.policy_io import load_policy, save_policy
+from planner.local.policy_io import Policy, load_policy, save_policy
 
 
 def test_shapes_and_parameter_count():
@@ -71,7 +71,7 @@ def test_fast_trunk_equals_the_plain_layers(training, density):
 def test_policy_round_trip(tmp_path):
     actor = Actor()
     path = tmp_path / "p.safetensors"
-    save_policy(path, actor, 2.5, 100.0, 100.0, 1.0, info={"updates": 7})
+    save_policy(path, Policy(actor, 2.5, 100.0, 100.0, 1.0, info={"updates": 7}))
     policy = load_policy(path)
     for k, v in actor.state_dict().items():
         assert torch.equal(v, policy.actor.state_dict()[k])
@@ -110,7 +110,7 @@ def test_corrupt_missing_and_mismatched_models(tmp_path):
         load_policy(junk)
     small = Actor(NetworkConfig(sensor_width=7))
     path = tmp_path / "w7.safetensors"
-    save_policy(path, small, 2.5, 100, 100, 1)
+    save_policy(path, Policy(small, 2.5, 100, 100, 1))
     with pytest.raises(ModelError, match="sensor_width 7 \\(expected 11\\)"):
         load_policy(path, expect=NetworkConfig())
     truncated = tmp_path / "cut.safetensors"

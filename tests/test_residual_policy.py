@@ -1,32 +1,17 @@
-"""The second kind of policy (issue 11): the goal-aligned frame, the residual actor over greedy,
-policy-file metadata, the framed controller, and a training smoke run with all of them."""
+"""The goal-aligned frame (issue 11), its mirror, and a training smoke run with a residual
+actor in it (the stages themselves: tests/test_local_layer.py)."""
 
 from __future__ import annotations
 
 import math
 
 import numpy as np
-import pytest
-import torch
 
-from planner.config import CellSpec, RbcSpec, RobotSpec, VesselSpec
+from planner.config import CellSpec, RbcSpec, VesselSpec
 from planner.geometry.world import World
-from planner.local.controllers import GreedyController
-from planner.local.networks import Actor
-from planner.local.residual import ResidualActor, greedy_action
-from planner.local.policy_controller import FramedPolicyController, needs_framed_controller
-from planner.local.policy_io import load_policy, save_policy
-from planner.sim.dynamics import RobotState, Simulator
+from planner.local.policy_io import load_policy
 from planner.sim.frame import goal_aligned_frame, local_frame
 from planner.sim.framed_sensor import framed_images
-
-
-def _residual_policy(tmp_path, rho=0.5):
-    torch.manual_seed(0)
-    path = tmp_path / "residual.safetensors"
-    save_policy(path, ResidualActor(rho=rho, turn=2.0), 2.5, 100.0, 100.0, 2.0,
-                frame="goal-aligned", sensor_rule="feasible")
-    return load_policy(path)
 
 
 def _unit(v):
@@ -91,70 +76,6 @@ def test_frame_is_continuous_along_plus_z():
     assert image.any() and max(changed) <= 0.05 * image.size
 
 
-# --- the residual actor ----------------------------------------------------------------------
-
-def test_untrained_residual_actor_is_greedy():
-    torch.manual_seed(0)
-    actor = ResidualActor(rho=0.8, turn=2.0).eval()
-    rng = np.random.default_rng(0)
-    img = torch.from_numpy((rng.random((64, 11, 11, 11)) < 0.2).astype(np.uint8))
-    angle = rng.uniform(0, math.pi, 64)
-    goal = np.zeros((64, 6), np.float32)
-    goal[:, 0], goal[:, 1] = np.cos(angle), np.sin(angle)
-    goal[:, 3:] = _unit(rng.normal(size=(64, 3)))
-    out = actor(img, torch.from_numpy(goal)).detach().numpy()
-    assert np.allclose(out[:, 0], np.minimum(1.0, angle / 2.0), atol=1e-6)
-    assert np.allclose(out[:, 1], 0, atol=1e-7)
-    assert torch.allclose(greedy_action(torch.from_numpy(goal), 2.0), torch.from_numpy(out))
-    # The same layers as the plain actor: one state dict for both.
-    assert ResidualActor().state_dict().keys() == Actor().state_dict().keys()
-
-
-def test_untrained_residual_controller_flies_like_greedy(tmp_path):
-    policy = _residual_policy(tmp_path)
-    assert needs_framed_controller(policy) and policy.action == "residual"
-    cells = (CellSpec((0.0, 0.0, 15.0), (0.0, 0.0, 1.0), 2.0),)
-    world = World.from_specs(VesselSpec("free"), RbcSpec(cells=cells))
-    sim = Simulator(world, RobotSpec())
-    ctrl, greedy = FramedPolicyController(policy, sim), GreedyController(sim)
-    rng = np.random.default_rng(2)
-    pos = rng.normal(size=(30, 3))
-    ori = _unit(rng.normal(size=(30, 3)))
-    tgt = pos + 2 * ori + rng.normal(size=(30, 3))  # within greedy's unsaturated range
-    keep = np.einsum("ij,ij->i", _unit(tgt - pos), ori) > math.cos(1.9)
-    a, b = ctrl.act(pos, ori, tgt)[keep], greedy.act(pos, ori, tgt)[keep]
-    assert keep.sum() > 10 and np.allclose(a, b, atol=1e-9)
-
-
-def test_empty_sensor_goal_ahead_gives_no_turn(tmp_path):
-    policy = _residual_policy(tmp_path)
-    sim = Simulator(World.from_specs(VesselSpec("free"), RbcSpec()), RobotSpec(noise=False))
-    ctrl = FramedPolicyController(policy, sim)
-    state = RobotState.create([[0.0, 0.0, 0.0]], [[0.0, 0.0, 1.0]])
-    turns = []
-    for _ in range(20):
-        act = ctrl.act(state.positions, state.orientations, np.array([[0.0, 0.0, 80.0]]))
-        turns.append(float(np.linalg.norm(act)))
-        sim.step(state, act, None)
-    assert max(turns) < 1e-6
-    assert state.positions[0, 2] == pytest.approx(40.0)
-
-
-def test_shipped_first_kind_policy_loads_as_before():
-    policy = load_policy()
-    assert (policy.frame, policy.sensor_rule, policy.action) in {
-        ("authors", "cells", "plain"), ("goal-aligned", "feasible", "residual")}
-    if policy.first_kind:
-        assert not needs_framed_controller(policy) and type(policy.actor) is Actor
-
-
-def test_residual_metadata_round_trip(tmp_path):
-    policy = _residual_policy(tmp_path, rho=0.7)
-    assert (policy.frame, policy.sensor_rule, policy.residual_scale) == (
-        "goal-aligned", "feasible", 0.7)
-    assert isinstance(policy.actor, ResidualActor) and policy.actor.turn == 2.0
-
-
 # --- training with every new option ----------------------------------------------------------
 
 def test_residual_training_smoke(tmp_path):
@@ -172,10 +93,10 @@ def test_residual_training_smoke(tmp_path):
     out = trainer.run()
     assert out["updates"] == 6
     policy = load_policy(tmp_path / "run" / "policy.safetensors")
-    assert (policy.frame, policy.sensor_rule, policy.action) == (
-        "goal-aligned", "feasible", "residual")
+    assert (policy.frame, policy.sensor_rule, policy.base_law, policy.correction_bound) == (
+        "goal-aligned", "feasible", "greedy", 0.5)
     ckpt_policy = load_policy(tmp_path / "run" / "checkpoint.pt")
-    assert ckpt_policy.action == "residual" and ckpt_policy.frame == "goal-aligned"
+    assert ckpt_policy.base_law == "greedy" and ckpt_policy.frame == "goal-aligned"
     row = trainer.log.last
     assert math.isfinite(row["slope_at_zero"]) and math.isfinite(row["eval_turn_per_step"])
     assert math.isfinite(row["turn_at_zero"])
@@ -209,3 +130,53 @@ def test_framed_mirror_flips_w1_and_keeps_frames_orthonormal():
         assert np.allclose(np.linalg.norm(e1, axis=1), 1) and np.allclose((e1 * e2).sum(1), 0)
     e1, e2 = batch.frame1
     assert np.allclose(np.cross(batch.goal1[:, 3:].astype(float), e1), e2, atol=1e-6)
+
+
+def test_train_exports_a_snapshot_with_its_card(tmp_path):
+    """`microbot train --export`: the snapshot's network and stages as the policy file, the
+    card beside it with the run's config, the training worlds and an evaluation table."""
+    import json
+
+    from typer.testing import CliRunner
+
+    from microbot.main import app
+    from planner.train.config import TrainConfig
+    from planner.train.ddpg import Trainer
+
+    cfg = TrainConfig.from_dict({
+        "frame": "goal-aligned", "sensor_rule": "feasible", "action": "residual",
+        "residual_base": "potential", "residual_scale": 0.8, "local_detour": "sensor",
+        "environments": ["free", "occluded"], "n_robots": 4, "batch_size": 16,
+        "learning_starts": 16, "total_updates": 4, "log_every": 2, "eval_every": 0,
+        "max_steps": 20, "threads": 1, "snapshots": True})
+    Trainer(cfg, tmp_path / "run").run()
+    (snapshot,) = sorted((tmp_path / "run" / "snapshots").iterdir())
+    evaluation = tmp_path / "eval.json"
+    evaluation.write_text(json.dumps({"suites": [{"name": "free-8", "controller": "policy",
+                                                  "runs": 40, "success_rate": 1.0,
+                                                  "median_steps": 28, "time_ratio": 1.07}]}))
+    runner = CliRunner()
+    res = runner.invoke(app, ["train", "--export", str(snapshot), "--out", str(tmp_path / "m"),
+                              "--evaluation", f"policy={evaluation}", "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    assert [r["world"] for r in out["training_worlds"]] == ["free", "occluded"]
+    exported, source = load_policy(out["policy"]), load_policy(snapshot)
+    assert (exported.base_law, exported.correction_bound, exported.local_detour) == (
+        "potential", 0.8, "sensor")
+    for a, b in zip(exported.actor.state_dict().values(), source.actor.state_dict().values()):
+        assert (a == b).all()
+    card = (tmp_path / "m" / "MODEL_CARD.md").read_text()
+    assert "local_detour: sensor" in card and "| free-8 | 40 | 100% |" in card
+    # Fine-tuning starts from a policy file's network.
+    start_cfg = TrainConfig.from_dict({**cfg.as_dict(), "init_policy": str(out["policy"]),
+                                       "snapshots": False})
+    from planner.train.agent import Agent
+
+    agent = Agent.for_config(start_cfg)
+    for a, b in zip(agent.actor.state_dict().values(), exported.actor.state_dict().values()):
+        assert (a == b).all()
+    bad = runner.invoke(app, ["train", "--export", str(tmp_path / "none.safetensors"),
+                              "--out", str(tmp_path / "m2")])
+    assert bad.exit_code == 2 and "no such snapshot" in bad.stderr
+    assert not (tmp_path / "m2").exists()

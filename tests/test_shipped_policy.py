@@ -29,7 +29,7 @@ def _fly(kind, policy, world, start, heading, target, steps=60):
     target = np.asarray([target], dtype=float)
     track, hits = [], 0
     for k in range(steps):
-        hit = sim.step(state, ctrl.act(state.positions, state.orientations, target), None)
+        hit = sim.step_turns(state, ctrl.turns(state.positions, state.orientations, target), None)
         hits += int(np.count_nonzero(hit))
         track.append(state.positions[0].copy())
         if np.linalg.norm(state.positions[0] - target[0]) < 2.0:
@@ -48,7 +48,7 @@ def _fly_batch(kind, policy, world, n, target, steps, seed, look_at=6):
     arrived = np.zeros(n, dtype=int)
     side = None
     for k in range(1, steps + 1):
-        sim.step(state, ctrl.act(state.positions, state.orientations, goal), rng)
+        sim.step_turns(state, ctrl.turns(state.positions, state.orientations, goal), rng)
         if k == look_at:
             side = np.hypot(state.positions[:, 0], state.positions[:, 1])
         new = (np.linalg.norm(state.positions - goal, axis=1) < 2.0) & (arrived == 0)

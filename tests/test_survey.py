@@ -333,11 +333,11 @@ def test_policy_controller_flies_with_a_policy_file(scene_file, tmp_path):
     import torch
 
     from planner.local.networks import Actor
-    from planner.local.policy_io import save_policy
+    from planner.local.policy_io import Policy, save_policy
 
     torch.manual_seed(0)
     model = tmp_path / "untrained.safetensors"
-    save_policy(model, Actor().eval(), 2.5, 100.0, 100.0, 1.0)
+    save_policy(model, Policy(Actor().eval(), 2.5, 100.0, 100.0, 1.0))
     res = runner.invoke(app, ["survey", "--vessel", scene_file(CROWDED), "--controller",
                               "policy", "--model", str(model), "--max-steps", "8", "--json"])
     assert res.exit_code == 0, res.output

@@ -109,7 +109,7 @@ def test_checkpoint_round_trips_bit_for_bit(tmp_path):
 
 def test_a_few_seconds_of_training_measurably_improves_a_tiny_task(tmp_path):
     from planner.sim.dynamics import RobotState
-    from planner.sim.sensor import goal_vector
+    from planner.sim.sensor import Sensor, goal_vector
     from planner.train.ddpg import Trainer
     from planner.train.tasks import sample_tasks
 
@@ -123,7 +123,8 @@ def test_a_few_seconds_of_training_measurably_improves_a_tiny_task(tmp_path):
         state = RobotState.create(start, heading)
         done = np.zeros(200, bool)
         for _ in range(10):
-            img = world.sensor.images(state.positions, state.orientations)
+            img = Sensor(world.world, trainer.cfg.network.sensor_width,
+                         trainer.cfg.sensor_pixel).images(state.positions, state.orientations)
             g = goal_vector(state.positions, state.orientations, goal, trainer.reach)
             world.sim.step(state, trainer.agent.act(img, g), rng)
             done |= np.linalg.norm(state.positions - goal, axis=1) <= 2.0
@@ -289,14 +290,15 @@ def test_target_smoothing_adds_clipped_gaussian_noise_to_the_target_action():
     b = _batch(n=4000, seed=1)
     img1, goal1 = agent.tensor(b.img1, torch.uint8), agent.tensor(b.goal1)
     reward, done = agent.tensor(b.reward), agent.tensor(b.done)
+    stage1 = agent.stages.inputs(b.img1, b.goal1).tensors(agent.device)
     with torch.inference_mode():
         clean = agent.actor_target(img1, goal1)
         state = torch.get_rng_state()
-        assert torch.equal(target_action(agent, img1, goal1, TrainConfig(target_noise=0.0)),
+        assert torch.equal(target_action(agent, img1, stage1, TrainConfig(target_noise=0.0)),
                            clean)
         assert torch.equal(torch.get_rng_state(), state)  # plain DDPG draws nothing
         sigma = 0.1
-        noisy = target_action(agent, img1, goal1, TrainConfig(target_noise=sigma))
+        noisy = target_action(agent, img1, stage1, TrainConfig(target_noise=sigma))
     assert noisy.abs().max() <= 1.0
     inside = clean.abs() < 1 - TARGET_NOISE_CLIP * sigma  # where [-1, 1] does not clip
     assert inside.float().mean() > 0.9
@@ -308,10 +310,10 @@ def test_target_smoothing_adds_clipped_gaussian_noise_to_the_target_action():
     # The TD target is y = clip(r + γ (1 - done) Q'(s', a'), 0, 1) with that smoothed a'.
     cfg = TrainConfig(target_noise=sigma, gamma=0.9)
     torch.manual_seed(7)
-    y = td_target(agent, img1, goal1, reward, done, cfg)
+    y = td_target(agent, img1, goal1, stage1, reward, done, cfg)
     torch.manual_seed(7)
     with torch.inference_mode():
-        a_next = target_action(agent, img1, goal1, cfg)
+        a_next = target_action(agent, img1, stage1, cfg)
         expected = (reward + 0.9 * (1 - done) * agent.critic_target(img1, goal1, a_next))
     assert torch.equal(y, expected.clamp(0.0, 1.0))
     with torch.inference_mode():

@@ -28,6 +28,17 @@ def train(
                                  "replay.npz, policy.safetensors, log.csv, learning_curve.png."),
     device: Optional[str] = typer.Option(None, "--device", help="cpu or cuda."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Seed of the whole run."),
+    export: Optional[Path] = typer.Option(
+        None, "--export", help="Instead of training: write the run's snapshot SNAPSHOT (a "
+        "snapshots/policy-UPDATES.safetensors, policy.safetensors or checkpoint.pt of a run "
+        "folder) into --out as policy.safetensors with its MODEL_CARD.md: the stages, the run's "
+        "config and a training-world evaluation."),
+    evaluation: Optional[list[str]] = typer.Option(
+        None, "--evaluation", help="With --export: LABEL=FILE, the saved output of `microbot "
+        "evaluate --json` (or its summary.json) to tabulate in the card under LABEL; "
+        "repeatable, side by side in the order given."),
+    notes: Optional[Path] = typer.Option(
+        None, "--notes", help="With --export: a Markdown file appended to the card as it is."),
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Train the local policy: DDPG with hindsight experience replay and a distance curriculum.
@@ -36,6 +47,11 @@ def train(
     at most D(k) = S_m (T_e + (T_s - T_e) exp(-k/T_d)) away. Ctrl-C or SIGTERM writes a final
     checkpoint; --resume picks the run up where it stopped. Progress goes to stderr.
     """
+    if export is not None:
+        _export(export, out_dir, evaluation or [], notes, as_json)
+        return
+    if evaluation or notes is not None:
+        fail("--evaluation and --notes are for --export")
     from planner.train.config import TrainConfig
     from planner.train.ddpg import Trainer
 
@@ -67,6 +83,46 @@ def train(
     if (out_dir / "learning_curve.png").exists():
         result["outputs"]["learning_curve"] = str(out_dir / "learning_curve.png")
     emit(result, as_json, _render)
+
+
+def _export(snapshot: Path, out_dir: Path, evaluation: list[str], notes: Optional[Path],
+            as_json: bool) -> None:
+    """`train --export`: the policy file and its card, both written only once both are ready."""
+    from planner.io.model_card import model_card, read_evaluation
+    from planner.io.policy_export import export_policy
+    from planner.util.atomic import atomic_path
+
+    if not snapshot.is_file():
+        fail(f"--export {snapshot}: no such snapshot file")
+    tables = {}
+    for item in evaluation:
+        label, sep, file = item.partition("=")
+        if not sep or not label or not file:
+            fail(f"--evaluation {item}: expected LABEL=FILE")
+        try:
+            tables[label] = read_evaluation(Path(file))
+        except ValueError as exc:
+            fail(f"--evaluation {exc}")
+    text = ""
+    if notes is not None:
+        try:
+            text = notes.read_text()
+        except (OSError, UnicodeDecodeError) as exc:
+            fail(f"--notes {notes}: cannot read ({exc.__class__.__name__})")
+    check_writable_dir(out_dir)
+    facts = export_policy(snapshot, out_dir)
+    card = out_dir / "MODEL_CARD.md"
+    with atomic_path(card) as tmp:
+        Path(tmp).write_text(model_card(facts, tables, text))
+    result = {"policy": str(facts["path"]), "model_card": str(card), "sha256": facts["sha256"],
+              "training_worlds": facts["training_worlds"]}
+    if as_json:
+        emit(result, True, None)
+        return
+    out.print(f"wrote {facts['path']} and {card}", markup=False, soft_wrap=True)
+    for row in facts["training_worlds"]:
+        out.print(f"  {row['world']:32s} {row['success']:5.0%}  {row['turn_per_step']:.2f} rad "
+                  "per step", markup=False)
 
 
 class _LearningCurve:

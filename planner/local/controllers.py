@@ -1,148 +1,145 @@
-"""Local controllers: the trained policy (with the SI 3.5 mapping), the greedy baseline and the
-potential-field baseline (:mod:`planner.local.potential`).
+"""The local layer as it flies: greedy, potential and the trained policy, each the same three
+stages (docs/method.md §4–5, §7–8).
 
-A controller maps the robots' state and their (proxy) targets to actions ``(w1, w2)``; the
-hierarchical loop asks it once per control step. :func:`make_controller` wraps it in the
-local detour (:mod:`planner.local.detour`) where the policy file or ``local_detour`` asks.
+One control step of :class:`LocalController`, for every robot at once:
 
-**Policy mapping** (SI 3.5, docs/method.md §7). A policy trained for a robot with speed ``v*``
-and turn rate ``w*_max`` drives another robot ``(v_sp, w_max)`` in a flow ``u`` as follows:
+1. **flow mapping** (SI 3.5): the direction steered is ``p_f``, that of ``v_sp p + u``;
+2. **observation** (:class:`~planner.local.observe.Observer`): the frame on ``p_f`` (the
+   policy's; the goal-aligned one for greedy and potential), *one* sensor image in it (none
+   for greedy without the detour) and the proxy's goal input;
+3. **stages (a) and (b)** (:class:`~planner.local.stages.Stages`): the blocked test and the
+   sub-goal, then the turn — greedy's where the way is clear, the base law plus the learned,
+   bounded correction where it is blocked;
+4. a policy's turn is scaled by the **speed ratio** ``w*_max v_f / (v* w_max)`` (SI 3.5: the
+   same curvature at speed v_f for another robot) and kept on the unit disk;
+5. **stage (c)**: the world-frame turn ``w1 e1 + w2 e2``, its part along p dropped (under flow
+   p_f ≠ p, and that part cannot steer p), for :meth:`Simulator.step_turns`.
 
-- flow: ``v_eff = v_sp p + u(r)``, ``v_f = |v_eff|``, ``p_f = v_eff / v_f``; the policy sees
-  the sensor frame and goal input built from ``p_f`` instead of p;
-- speed ratio: the policy's action ``a*`` asks for the turn rate ``a* w*_max`` at speed ``v*``,
-  i.e. the curvature ``a* w*_max / v*``; at speed ``v_f`` the same curvature needs
-  ``ω = a* w*_max v_f / v*``, clipped to ``±w_max``, so the action sent is ``ω / w_max``.
-
-With no flow and the training robot, the mapping is the identity.
+The three controllers differ only in their stages: ``greedy`` is the greedy law with no
+correction (blind unless the detour is on), ``potential`` the potential law with no correction,
+``policy`` the policy file's law, correction, frame and sensor rule.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import torch
 
-from planner.config import RobotSpec
-from planner.local.detour import DetouredController
-from planner.local.policy_io import LOCAL_DETOURS, Policy
-from planner.local.potential import PotentialController
+from planner.local.observe import Observer, turn_vectors
+from planner.local.policy_io import LOCAL_DETOURS, Policy, load_policy
+from planner.local.stages import Stages
+from planner.local.steering import effective_direction, limit_disk, speed_ratio
 from planner.sim.dynamics import Simulator
-from planner.sim.frame import to_local
-from planner.sim.sensor import DEFAULT_RULE, Sensor, goal_vector
-# The shared steering arithmetic lives in planner.local.steering; these names stay importable
-# from here for the modules that use them with the controllers.
-from planner.local.steering import effective_direction, map_actions, turn_toward
 
-__all__ = ["CONTROLLERS", "GreedyController", "PolicyController", "PotentialController",
-           "effective_direction", "make_controller", "map_actions"]
-
-
-class GreedyController:
-    """Turn the direction of motion straight toward the target; the sensor is ignored.
-
-    The baseline every suite runs against. It steers the effective direction ``p_f``
-    (propulsion plus flow), asking in one control step for the whole turn the target needs
-    (saturating at the robot's w_max).
-    """
-
-    name = "greedy"
-
-    def __init__(self, sim: Simulator):
-        self.sim = sim
-        self.robot: RobotSpec = sim.robot
-
-    def act(self, positions: np.ndarray, orientations: np.ndarray,
-            targets: np.ndarray, plain: np.ndarray | None = None) -> np.ndarray:
-        """Actions (N, 2); ``plain`` (the local detour's mask) changes nothing: greedy is
-        its own plain turn."""
-        turn = self.robot.w_max * self.robot.control_dt  # rad per step at |w| = 1
-        if turn <= 0:
-            return np.zeros((len(positions), 2))
-        flow = self.sim.flow_velocity(positions)
-        p_f, _ = effective_direction(orientations, flow, self.robot.v_sp)
-        return turn_toward(to_local(targets - positions, p_f), turn)
-
-
-class PolicyController:
-    """The trained actor, with the sensor and the SI 3.5 mapping.
-
-    Parameters
-    ----------
-    policy : Policy
-    sim : Simulator
-        The world, robot and flow the policy drives.
-    """
-
-    name = "policy"
-
-    def __init__(self, policy: Policy, sim: Simulator):
-        self.policy = policy
-        self.sim = sim
-        self.robot = sim.robot
-        cfg = policy.network
-        # The voxel rule the actor was trained on (docs/method.md §3); policies that do not
-        # record one were trained on the first rule.
-        rule = getattr(policy, "sensor_rule", DEFAULT_RULE)
-        self.sensor = Sensor(sim.world, cfg.sensor_width, policy.sensor_pixel, rule=rule)
-        self.actor = policy.actor.eval()
-
-    def observe(self, positions, orientations, targets):
-        """Sensor frames (N, W, W, W) and goal inputs (N, 6), built from ``p_f``."""
-        flow = self.sim.flow_velocity(positions)
-        p_f, v_f = effective_direction(orientations, flow, self.robot.v_sp)
-        images = self.sensor.images(positions, p_f, self.sim.world)
-        goals = goal_vector(positions, p_f, targets, self.sensor.reach)
-        return images, goals, v_f
-
-    @torch.inference_mode()
-    def act(self, positions: np.ndarray, orientations: np.ndarray,
-            targets: np.ndarray, plain: np.ndarray | None = None) -> np.ndarray:
-        """Actions (N, 2). ``plain`` (the local detour's mask) is ignored: a plain SI actor
-        has no greedy turn of its own, so it flies the proxies as they come."""
-        if self.robot.w_max <= 0:  # a passive particle cannot steer
-            return np.zeros((len(positions), 2))
-        images, goals, v_f = self.observe(positions, orientations, targets)
-        raw = self.actor(torch.from_numpy(images), torch.from_numpy(goals)).numpy()
-        return map_actions(raw.astype(np.float64), v_f, self.policy.v_sp, self.policy.w_max,
-                           self.robot.w_max)
-
+__all__ = ["CONTROLLERS", "LocalController", "make_controller"]
 
 #: The controllers :func:`make_controller` builds.
 CONTROLLERS = ("policy", "greedy", "potential")
 
+#: The classical controllers' field of view (the shipped policy's sensor): W voxels of U a.
+CLASSICAL_VIEW = (11, 2.5)
+
+
+class LocalController:
+    """Stages (a)–(c) driving ``sim``'s robots (module docstring).
+
+    Parameters
+    ----------
+    name : str
+    sim : Simulator
+        The world, robot and flow.
+    stages : Stages
+    observer : Observer
+        Frame, image rule and goal input of the stages.
+    trained_for : (float, float), optional
+        (v*, w*_max) of a learned policy, a/τ and rad/τ: its turns get the speed ratio. None:
+        the stages' turn is the robot's own.
+
+    Attributes
+    ----------
+    detour_steps : int
+        Robot-steps so far in which stage (a) moved the sub-goal onto a way round.
+    previous_e1 : ndarray, shape (N, 3) or None
+        Each robot's e1 of the last step (carried by the goal-aligned frame near the axis);
+        :meth:`reset` forgets it.
+    """
+
+    def __init__(self, name: str, sim: Simulator, stages: Stages, observer: Observer,
+                 trained_for: tuple[float, float] | None = None):
+        self.name = name
+        self.sim = sim
+        self.robot = sim.robot
+        self.stages = stages
+        self.observer = observer
+        self.trained_for = trained_for
+        self.detour_steps = 0
+        self.previous_e1: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """A new flight or leg: forget the robots' previous frames."""
+        self.previous_e1 = None
+
+    def turns(self, positions: np.ndarray, orientations: np.ndarray,
+              targets: np.ndarray) -> np.ndarray:
+        """World-frame turn vectors (N, 3), ⊥ p, length ≤ 1 (1: a turn rate of w_max).
+
+        Parameters
+        ----------
+        positions, orientations : ndarray, shape (N, 3)
+            Robot centres (a) and unit propulsion directions p.
+        targets : ndarray, shape (N, 3) or (3,)
+            The proxies the global layer hands on, a.
+        """
+        positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
+        p = np.asarray(orientations, dtype=np.float64).reshape(-1, 3)
+        targets = np.broadcast_to(np.asarray(targets, dtype=np.float64).reshape(-1, 3),
+                                  positions.shape)
+        if self.robot.w_max <= 0:  # a passive particle cannot steer
+            return np.zeros_like(positions)
+        p_f, v_f = effective_direction(p, self.sim.flow_velocity(positions), self.robot.v_sp)
+        prev = self.previous_e1
+        if prev is not None and len(prev) != len(positions):
+            prev = None
+        obs = self.observer
+        e1, e2 = obs.frames(positions, p_f, targets, prev)
+        self.previous_e1 = e1
+        images = (obs.images(self.sim.world, positions, p_f, e1, e2) if self.stages.senses
+                  else None)
+        goals = obs.goal_inputs(positions, p_f, e1, e2, targets)
+        inputs = self.stages.inputs(images, goals)
+        if self.stages.look.detour:
+            self.detour_steps += int(np.count_nonzero(inputs.blocked))
+        w = self.stages.actions(images, goals, inputs)
+        if self.trained_for is not None:
+            v_star, w_star = self.trained_for
+            w = limit_disk(w * speed_ratio(v_f, v_star, w_star, self.robot.w_max)[:, None])
+        t = turn_vectors(w, e1, e2)
+        return t - (t * p).sum(axis=1, keepdims=True) * p
+
+    act = turns
+
 
 def make_controller(kind: str, sim: Simulator, policy: Policy | None = None,
-                    local_detour: str | None = None):
+                    local_detour: str | None = None) -> LocalController:
     """The local controller ``kind`` (one of :data:`CONTROLLERS`) driving ``sim``'s robot.
 
     ``policy`` is used by ``policy`` only (default: the shipped one). ``local_detour``
-    (``none`` | ``sensor``, :mod:`planner.local.detour`) overrides the controller's own: the
-    policy file's ``local_detour``, ``none`` for ``greedy`` and ``potential``.
+    (``none`` | ``sensor``) overrides the controller's own: the policy file's, ``none`` for
+    ``greedy`` and ``potential``.
     """
     if local_detour is not None and local_detour not in LOCAL_DETOURS:
         raise ValueError(f"unknown local detour {local_detour!r}; expected one of "
                          f"{', '.join(LOCAL_DETOURS)}")
-    view = {}  # the detour's field of view: the controller's sensor (greedy: the default)
-    if kind == "greedy":
-        ctrl, own = GreedyController(sim), "none"
-    elif kind == "potential":
-        ctrl, own = PotentialController(sim), "none"
-        view = {"width": ctrl.sensor.width, "pixel": ctrl.sensor.pixel}
-    elif kind == "policy":
+    if kind in ("greedy", "potential"):
+        width, pixel = CLASSICAL_VIEW
+        turn = sim.robot.w_max * sim.robot.control_dt  # rad per step at |w| = 1
+        stages = Stages(kind, turn, width, pixel, detour=local_detour == "sensor")
+        return LocalController(kind, sim, stages,
+                               Observer("goal-aligned", "feasible", width, pixel))
+    if kind == "policy":
         if policy is None:
-            from planner.local.policy_io import load_policy
-
             policy = load_policy()
-        from planner.local.policy_controller import FramedPolicyController, needs_framed_controller
-
-        if needs_framed_controller(policy):  # goal-aligned frame or residual action
-            ctrl = FramedPolicyController(policy, sim)
-        else:
-            ctrl = PolicyController(policy, sim)
-        own = policy.local_detour
-        view = {"width": policy.network.sensor_width, "pixel": float(policy.sensor_pixel)}
-    else:
-        raise ValueError(f"unknown controller {kind!r}; expected one of {', '.join(CONTROLLERS)}")
-    if (local_detour or own) == "sensor":
-        return DetouredController(ctrl, sim, **view)
-    return ctrl
+        observer = Observer(policy.frame, policy.sensor_rule, policy.network.sensor_width,
+                            policy.sensor_pixel)
+        return LocalController("policy", sim, policy.stages(local_detour), observer,
+                               (policy.v_sp, policy.w_max))
+    raise ValueError(f"unknown controller {kind!r}; expected one of {', '.join(CONTROLLERS)}")

@@ -294,18 +294,11 @@ class Actor(nn.Module):
         h = torch.cat([features, F.relu(self.goal(goal))], dim=1)
         return self.out(F.relu(self.merge(h)))
 
-    def finish(self, pre: torch.Tensor, goal: torch.Tensor,
-               images: torch.Tensor | None = None) -> torch.Tensor:
-        """The action from the pre-tanh outputs (B, 2): ``tanh(pre)`` (the plain actor; a
-        residual one adds its base, which may read the images (B, W, W, W))."""
-        return torch.tanh(pre)
-
-    def head(self, features: torch.Tensor, goal: torch.Tensor,
-             images: torch.Tensor | None = None) -> torch.Tensor:
-        return self.finish(self.preactivation(features, goal), goal, images)
+    def head(self, features: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.preactivation(features, goal))
 
     def forward(self, images: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        return self.head(self.trunk(images), goal, images)
+        return self.head(self.trunk(images), goal)
 
 
 class Critic(nn.Module):

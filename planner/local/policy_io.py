@@ -1,4 +1,4 @@
-"""Policy files: the actor's weights as safetensors plus the metadata needed to use them.
+"""Policy files: the network's weights as safetensors plus what the local layer's stages need.
 
 Safetensors holds only tensors and a JSON header, so reading a policy can never run code.
 Training checkpoints (``.pt``) are read with ``torch.load(weights_only=True)``, which refuses
@@ -8,17 +8,21 @@ rebuilt from the file alone, without the trainer's configuration code.
 Metadata (all strings): ``format = microbot-policy``, ``network`` (JSON of
 :class:`~planner.local.networks.NetworkConfig`), ``sensor_pixel`` (a), ``v_sp`` and
 ``w_max`` (the robot the policy was trained for, a/τ and rad/τ), ``success_radius`` (a),
-plus free-form training facts. Since the goal-aligned frame (docs/method.md §1, §3, §5) also
-``frame`` (``authors`` | ``goal-aligned``), ``sensor_rule`` (``cells`` | ``feasible``),
-``action`` (``plain`` | ``residual``) and ``residual_scale`` (ρ) with ``greedy_turn`` (rad per
-step at |w| = 1 for the training robot); a file without them is the first kind: the authors'
-frame, the ``cells`` rule, a plain actor. A residual actor over another base or with a gate
-(:mod:`planner.local.residual`) also has ``residual_base`` (``greedy`` | ``potential``),
-``residual_gate`` (``always`` | ``ahead`` | ``clear``), ``potential_k_rep`` (a) and
-``potential_range`` (a); absent, they are ``greedy``, ``always`` and the tuned gains.
-``local_detour`` (``none`` | ``sensor``): whether the controller flies greedy's plain turn
-where its own image shows the way to the proxy clear and a sub-goal on the way round where it
-shows it blocked (:mod:`planner.local.detour`); absent, ``none``.
+``info`` (free-form training facts), and what the stages of :mod:`planner.local.stages` need:
+
+- ``frame`` (``authors`` | ``goal-aligned``) and ``sensor_rule`` (``cells`` | ``feasible``):
+  the observation (:mod:`planner.local.observe`);
+- ``base_law`` (``none`` | ``greedy`` | ``potential``) and ``correction_bound`` (ρ), with
+  ``greedy_turn`` (rad per step at |w| = 1 for the training robot) and, for ``potential``,
+  ``potential_k_rep`` (a) and ``potential_range`` (a): stage (b);
+- ``local_detour`` (``none`` | ``sensor``): whether stage (a) moves the sub-goal.
+
+**Older files** (written before the stages; they have ``action`` instead of ``base_law``) load
+through :func:`convert_legacy`, the one conversion: ``action: plain`` (or no ``action``: the
+first format, the authors' frame and ``cells`` rule) is base law ``none``; ``action:
+residual`` is its ``residual_base`` (default ``greedy``) with ρ = ``residual_scale``. Their
+``residual_gate`` (``always`` | ``ahead`` | ``clear``) is dropped: the only blocked test is
+now stage (a)'s, so such a file flies its correction where the straight way is blocked.
 """
 
 from __future__ import annotations
@@ -34,8 +38,7 @@ from planner.errors import MicrobotError, ModelError
 from planner.util.resources import default_policy_path
 from planner.local.networks import Actor, NetworkConfig
 from planner.local.repulsion import PotentialGains
-from planner.local.residual import (ACTION_KINDS, RESIDUAL_BASES, RESIDUAL_GATES,
-                                    ResidualActor)
+from planner.local.stages import BASE_LAWS, Stages
 
 FORMAT = "microbot-policy"
 DEFAULT_MODEL = default_policy_path()
@@ -43,9 +46,10 @@ DEFAULT_MODEL = default_policy_path()
 
 @dataclass
 class Policy:
-    """A loaded actor and what it was trained for."""
+    """A loaded network and what the stages need to fly it."""
 
     actor: Actor
+    """f_θ, the SI 3.1 actor network (the learned correction, or the whole action)."""
     sensor_pixel: float
     v_sp: float
     w_max: float
@@ -56,30 +60,27 @@ class Policy:
     sensor_rule: str = "cells"
     """The voxel rule it was trained with: ``cells`` or ``feasible``."""
     local_detour: str = "none"
-    """``sensor``: greedy's plain turn where the image shows the way to the proxy clear, else
-    fly toward :class:`planner.local.detour.LocalDetour`'s sub-goal
-    (:func:`planner.local.controllers.make_controller` wraps the controller); ``none``: the
-    proxies as handed on."""
+    """``sensor``: stage (a) moves the sub-goal onto the way round what blocks; ``none``: the
+    sub-goal is the proxy."""
+    base_law: str = "none"
+    """Stage (b)'s base law (:data:`~planner.local.stages.BASE_LAWS`)."""
+    correction_bound: float = 0.0
+    """ρ: the learned correction moves an action by at most this (with a base law)."""
+    greedy_turn: float = 2.0
+    """Rad per control step at |w| = 1 for the training robot (w*_max Δt)."""
+    gains: PotentialGains = field(default_factory=PotentialGains)
+    """The potential law's field (``base_law: potential``)."""
 
     @property
     def network(self) -> NetworkConfig:
         return self.actor.cfg
 
-    @property
-    def action(self) -> str:
-        """``plain`` or ``residual`` (greedy plus a learned correction)."""
-        return "residual" if isinstance(self.actor, ResidualActor) else "plain"
-
-    @property
-    def residual_scale(self) -> float:
-        """ρ of a residual actor (0 for a plain one)."""
-        return float(getattr(self.actor, "rho", 0.0))
-
-    @property
-    def first_kind(self) -> bool:
-        """The first kind of policy (authors' frame, ``cells`` rule, plain actor), which
-        :class:`planner.local.controllers.PolicyController` drives."""
-        return self.frame == "authors" and self.action == "plain" and self.sensor_rule == "cells"
+    def stages(self, local_detour: str | None = None) -> Stages:
+        """Stages (a) and (b) of this policy (``local_detour`` overrides the file's)."""
+        detour = (local_detour or self.local_detour) == "sensor"
+        return Stages(self.base_law, self.greedy_turn, self.network.sensor_width,
+                      self.sensor_pixel, detour, self.gains, self.actor,
+                      self.correction_bound)
 
 
 FRAMES = ("authors", "goal-aligned")
@@ -87,45 +88,31 @@ SENSOR_RULES = ("cells", "feasible")
 LOCAL_DETOURS = ("none", "sensor")
 
 
-def save_policy(path: str | Path, actor: Actor, sensor_pixel: float, v_sp: float,
-                w_max: float, success_radius: float, info: dict[str, Any] | None = None,
-                frame: str = "authors", sensor_rule: str = "cells",
-                local_detour: str = "none") -> None:
-    """Write an actor as a policy file, atomically. A first-kind policy (authors' frame,
-    ``cells`` rule, plain actor) is written with the first format's metadata only (and
-    ``local_detour`` when it is not ``none``)."""
+def save_policy(path: str | Path, policy: Policy) -> None:
+    """Write ``policy`` as a policy file, atomically (module docstring: the metadata)."""
     from safetensors.torch import save_file
 
     from planner.util.atomic import atomic_path
 
     meta = {
         "format": FORMAT,
-        "network": json.dumps(actor.cfg.as_dict()),
-        "sensor_pixel": repr(float(sensor_pixel)),
-        "v_sp": repr(float(v_sp)),
-        "w_max": repr(float(w_max)),
-        "success_radius": repr(float(success_radius)),
-        "info": json.dumps(info or {}),
+        "network": json.dumps(policy.actor.cfg.as_dict()),
+        "sensor_pixel": repr(float(policy.sensor_pixel)),
+        "v_sp": repr(float(policy.v_sp)),
+        "w_max": repr(float(policy.w_max)),
+        "success_radius": repr(float(policy.success_radius)),
+        "info": json.dumps(policy.info or {}),
+        "frame": policy.frame,
+        "sensor_rule": policy.sensor_rule,
+        "base_law": policy.base_law,
+        "correction_bound": repr(float(policy.correction_bound)),
+        "greedy_turn": repr(float(policy.greedy_turn)),
+        "local_detour": policy.local_detour,
     }
-    residual = isinstance(actor, ResidualActor)
-    if residual or frame != "authors" or sensor_rule != "cells":
-        meta.update({
-            "frame": frame,
-            "sensor_rule": sensor_rule,
-            "action": "residual" if residual else "plain",
-            "residual_scale": repr(float(getattr(actor, "rho", 0.0))),
-            "greedy_turn": repr(float(getattr(actor, "turn", 0.0))),
-        })
-    if residual and (actor.base != "greedy" or actor.gate != "always"):
-        meta.update({
-            "residual_base": actor.base,
-            "residual_gate": actor.gate,
-            "potential_k_rep": repr(float(actor.gains.k_rep)),
-            "potential_range": repr(float(actor.gains.range_a)),
-        })
-    if local_detour != "none":
-        meta["local_detour"] = local_detour
-    tensors = {k: v.detach().cpu().contiguous() for k, v in actor.state_dict().items()}
+    if policy.base_law == "potential":
+        meta["potential_k_rep"] = repr(float(policy.gains.k_rep))
+        meta["potential_range"] = repr(float(policy.gains.range_a))
+    tensors = {k: v.detach().cpu().contiguous() for k, v in policy.actor.state_dict().items()}
     with atomic_path(path) as tmp:
         save_file(tensors, str(tmp), metadata=meta)
 
@@ -183,35 +170,51 @@ def _load_safetensors(path: Path, expect: NetworkConfig | None) -> Policy:
         v_sp, w_max = float(meta["v_sp"]), float(meta["w_max"])
         radius = float(meta["success_radius"])
         info = json.loads(meta.get("info", "{}"))
-        kind = _kind(meta, str(path))
+        kind = stage_kind(meta, str(path))
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelError(f"{path}: policy metadata is incomplete or corrupt ({exc})") from None
-    actor = _build_actor(path, cfg, tensors, expect, kind, pixel)
-    return Policy(actor, pixel, v_sp, w_max, radius, info, kind["frame"], kind["sensor_rule"],
-                  kind["local_detour"])
+    actor = _build_actor(path, cfg, tensors, expect)
+    return Policy(actor, pixel, v_sp, w_max, radius, info, **kind)
 
 
-def _kind(meta: dict[str, Any], source: str) -> dict[str, Any]:
-    """Frame, sensor rule, action kind, ρ and greedy turn from metadata (a policy file's or
-    a checkpoint's config); absent keys mean the first kind."""
+def convert_legacy(meta: dict[str, Any]) -> dict[str, Any]:
+    """Metadata of a file (or training config) written before the stages, as today's keys
+    (module docstring); metadata that has ``base_law`` is returned as it is."""
+    if "base_law" in meta:
+        return dict(meta)
+    out = {k: v for k, v in meta.items()
+           if k not in ("action", "residual_scale", "residual_base", "residual_gate")}
+    if str(meta.get("action", "plain")) == "residual":
+        out["base_law"] = str(meta.get("residual_base", "greedy"))
+        out["correction_bound"] = meta.get("residual_scale", 0.5)
+    else:
+        out["base_law"] = "none"
+        out["correction_bound"] = 0.0
+    return out
+
+
+def stage_kind(meta: dict[str, Any], source: str) -> dict[str, Any]:
+    """The :class:`Policy` fields the stages need, from metadata (a policy file's or a
+    checkpoint's config; older ones through :func:`convert_legacy`), checked."""
+    meta = convert_legacy(meta)
     kind = {
         "frame": str(meta.get("frame", "authors")),
         "sensor_rule": str(meta.get("sensor_rule", "cells")),
-        "action": str(meta.get("action", "plain")),
-        "residual_scale": float(meta.get("residual_scale", 0.0)),
-        "greedy_turn": float(meta.get("greedy_turn", 2.0)),
-        "residual_base": str(meta.get("residual_base", "greedy")),
-        "residual_gate": str(meta.get("residual_gate", "always")),
         "local_detour": str(meta.get("local_detour", "none")),
+        "base_law": str(meta["base_law"]),
+        "correction_bound": float(meta.get("correction_bound", 0.0)),
+        "greedy_turn": float(meta.get("greedy_turn", 2.0)),
         "gains": PotentialGains(float(meta.get("potential_k_rep", PotentialGains.k_rep)),
                                 float(meta.get("potential_range", PotentialGains.range_a))),
     }
     for key, allowed in (("frame", FRAMES), ("sensor_rule", SENSOR_RULES),
-                         ("action", ACTION_KINDS), ("residual_base", RESIDUAL_BASES),
-                         ("residual_gate", RESIDUAL_GATES), ("local_detour", LOCAL_DETOURS)):
+                         ("base_law", BASE_LAWS), ("local_detour", LOCAL_DETOURS)):
         if kind[key] not in allowed:
             raise ModelError(f"{source}: policy {key} {kind[key]!r} is not one of "
                              f"{', '.join(allowed)}")
+    if not 0.0 <= kind["correction_bound"] <= 2.0:
+        raise ModelError(f"{source}: policy correction_bound {kind['correction_bound']} is not "
+                         "in [0, 2]")
     return kind
 
 
@@ -244,13 +247,10 @@ def _load_checkpoint(path: Path, expect: NetworkConfig | None) -> Policy:
     if "greedy_turn" not in config:  # the training robot's turn per step: w*_max Δt
         config = {**config, "greedy_turn": float(robot["w_max"]) * float(
             ckpt.get("control_dt", 0.02))}
-    kind = _kind(config, str(path))
-    actor = _build_actor(path, network, ckpt["actor"], expect, kind, pixel)
-    return Policy(
-        actor, pixel, float(robot["v_sp"]), float(robot["w_max"]), radius,
-        {"updates": int(ckpt.get("updates", 0))}, kind["frame"], kind["sensor_rule"],
-        kind["local_detour"],
-    )
+    kind = stage_kind(config, str(path))
+    actor = _build_actor(path, network, ckpt["actor"], expect)
+    return Policy(actor, pixel, float(robot["v_sp"]), float(robot["w_max"]), radius,
+                  {"updates": int(ckpt.get("updates", 0))}, **kind)
 
 
 def checkpoint_network(ckpt: dict[str, Any], source: str = "checkpoint") -> NetworkConfig:
@@ -274,20 +274,15 @@ def checkpoint_network(ckpt: dict[str, Any], source: str = "checkpoint") -> Netw
     return NetworkConfig.from_dict(flat, source)
 
 
-def _build_actor(path: Path, cfg: NetworkConfig, tensors: dict, expect: NetworkConfig | None,
-                 kind: dict[str, Any] | None = None, pixel: float = 2.5):
+def _build_actor(path: Path, cfg: NetworkConfig, tensors: dict,
+                 expect: NetworkConfig | None) -> Actor:
     if expect is not None and cfg != expect:
         diffs = [
             f"{k} {getattr(cfg, k)} (expected {getattr(expect, k)})"
             for k in cfg.as_dict() if getattr(cfg, k) != getattr(expect, k)
         ]
         raise ModelError(f"{path}: policy was built for another network: {', '.join(diffs)}")
-    if kind is not None and kind["action"] == "residual":
-        actor = ResidualActor(cfg, kind["residual_scale"], kind["greedy_turn"], zero_init=False,
-                              base=kind["residual_base"], gate=kind["residual_gate"],
-                              gains=kind["gains"], pixel=pixel)
-    else:
-        actor = Actor(cfg)
+    actor = Actor(cfg)
     try:
         actor.load_state_dict(tensors, strict=True)
     except (RuntimeError, KeyError) as exc:

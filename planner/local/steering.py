@@ -1,12 +1,11 @@
-"""Steering arithmetic the local controllers share (docs/method.md §7, §8).
+"""Steering arithmetic of the local layer (docs/method.md §7, §8).
 
 - :func:`effective_direction`: the direction and speed of ``v_sp p + u`` (the flow mapping of
   SI 3.5), which every controller steers instead of p;
-- :func:`map_actions`: the SI 3.5 speed-ratio mapping of a policy's actions;
+- :func:`speed_ratio`: the SI 3.5 speed-ratio mapping of a policy's actions;
 - :func:`turn_toward`: greedy's step, the action that turns the direction of motion the whole
-  way toward a desired direction in one control step, saturated along the turn's own
-  direction. The greedy controller aims it at the proxy target, the potential-field
-  controller at the proxy bent away from what the sensor sees.
+  way toward a desired direction in one control step, saturated on the unit disk (the one
+  saturation of the local layer: it does not depend on the frame's roll about p).
 
 Angles in rad, speeds in a/τ.
 """
@@ -42,27 +41,25 @@ def effective_direction(orientations: np.ndarray, flow: np.ndarray, v_sp: float)
     return p_f, v_f
 
 
-def map_actions(actions: np.ndarray, v_f: np.ndarray, v_star: float, w_star: float,
-                w_max: float) -> np.ndarray:
-    """SI 3.5 speed-ratio mapping: ``clip(a* w*_max v_f / v*, ±w_max) / w_max``.
+def speed_ratio(v_f: np.ndarray, v_star: float, w_star: float, w_max: float) -> np.ndarray:
+    """SI 3.5's factor ``w*_max v_f / (v* w_max)`` that carries a policy's action to another
+    robot and flow (the same curvature at speed ``v_f``), shape (N,).
 
     Parameters
     ----------
-    actions : ndarray, shape (N, 2)
-        The policy's actions a*.
     v_f : ndarray, shape (N,)
         Effective speeds, a/τ.
     v_star, w_star : float
         Speed (a/τ) and largest turn rate (rad/τ) the policy was trained for.
     w_max : float
         This robot's largest turn rate, rad/τ.
-
-    Returns
-    -------
-    ndarray, shape (N, 2)
     """
-    omega = np.clip(actions * w_star * (v_f / v_star)[:, None], -w_max, w_max)
-    return omega / w_max
+    return w_star * np.asarray(v_f, dtype=np.float64) / (v_star * w_max)
+
+
+def limit_disk(w: np.ndarray) -> np.ndarray:
+    """Actions (N, 2) scaled along their own direction to length at most 1."""
+    return w / np.maximum(1.0, np.linalg.norm(w, axis=1))[:, None]
 
 
 def turn_toward(local: np.ndarray, turn: float) -> np.ndarray:
@@ -71,7 +68,7 @@ def turn_toward(local: np.ndarray, turn: float) -> np.ndarray:
     Parameters
     ----------
     local : ndarray, shape (N, 3)
-        Desired directions (any length) in the local frame (p, e1, e2) of the direction being
+        Desired directions (any length) in the frame (p, e1, e2) of the direction being
         steered.
     turn : float
         Angle one control step turns at |w| = 1, rad (``w_max × control_dt``).
@@ -79,14 +76,13 @@ def turn_toward(local: np.ndarray, turn: float) -> np.ndarray:
     Returns
     -------
     ndarray, shape (N, 2)
-        ``(w1, w2)``: along the perpendicular part of ``local``, of size angle / turn, scaled
-        down together (not clipped component by component) so the larger is at most 1. Zeros
-        when ``turn <= 0`` (a robot that cannot steer).
+        ``(w1, w2)``: along the perpendicular part of ``local``, of size
+        ``min(1, angle / turn)``. Zeros when ``turn <= 0`` (a robot that cannot steer).
     """
+    local = np.asarray(local, dtype=np.float64).reshape(-1, 3)
     if turn <= 0:
         return np.zeros((len(local), 2))
     perp = np.linalg.norm(local[:, 1:], axis=1)
     angle = np.arctan2(perp, local[:, 0])  # turn still needed, rad
-    w = local[:, 1:] / np.maximum(perp, 1e-12)[:, None] * (angle / turn)[:, None]
-    # Saturate along the same direction rather than clipping each component apart.
-    return w / np.maximum(1.0, np.abs(w).max(axis=1))[:, None]
+    size = np.minimum(1.0, angle / turn)
+    return local[:, 1:] / np.maximum(perp, 1e-12)[:, None] * size[:, None]

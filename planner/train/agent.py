@@ -12,8 +12,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from planner.errors import MicrobotError
 from planner.local.networks import Actor, Critic, NetworkConfig
-from planner.local.residual import ResidualActor
+from planner.local.policy_io import load_policy
+from planner.local.stages import Stages
 from planner.train.rollout import train_robot
 
 
@@ -66,41 +68,51 @@ class Agent:
         self.actor_params = list(self.actor.parameters())
         self.critic_params = list(self.critic.parameters())
         self.critic_updates = 0
+        # A plain actor everywhere unless for_config gives the config's stages.
+        self.stages = Stages("none", 2.0, network.sensor_width, actor=self.actor)
 
     @classmethod
     def for_config(cls, cfg) -> "Agent":
-        """The agent a :class:`~planner.train.config.TrainConfig` describes (``action:
-        residual``: a :class:`~planner.local.networks.ResidualActor` of ρ = residual_scale
-        over the training robot's greedy turn)."""
-        actor = None
+        """The agent a :class:`~planner.train.config.TrainConfig` describes, with the stages
+        its actor flies in (:attr:`stages`): with ``action: residual`` the network's output
+        layer starts at zero, so an untrained actor is its base law; ``init_policy`` starts it
+        from a policy file's network instead."""
+        actor = Actor(cfg.network)
         if cfg.action == "residual":
-            robot = train_robot(cfg)
-            actor = ResidualActor(cfg.network, cfg.residual_scale,
-                                  robot.w_max * robot.control_dt, base=cfg.residual_base,
-                                  gate=cfg.residual_gate, pixel=cfg.sensor_pixel)
-        return cls(cfg.network, cfg.actor_lr, cfg.critic_lr, cfg.device, actor=actor)
+            torch.nn.init.zeros_(actor.out.weight)
+            torch.nn.init.zeros_(actor.out.bias)
+        if cfg.init_policy:
+            source = load_policy(cfg.init_policy, expect=cfg.network)
+            try:
+                actor.load_state_dict(source.actor.state_dict())
+            except RuntimeError as exc:
+                raise MicrobotError(f"init_policy {cfg.init_policy}: {exc}") from None
+        agent = cls(cfg.network, cfg.actor_lr, cfg.critic_lr, cfg.device, actor=actor)
+        robot = train_robot(cfg)
+        agent.stages = Stages(cfg.base_law, robot.w_max * robot.control_dt,
+                              cfg.network.sensor_width, cfg.sensor_pixel,
+                              cfg.local_detour == "sensor", actor=agent.actor,
+                              bound=cfg.residual_scale if cfg.action == "residual" else 0.0)
+        return agent
 
     def tensor(self, x: np.ndarray, dtype=torch.float32) -> torch.Tensor:
         """A numpy array on the agent's device."""
         return torch.as_tensor(x, dtype=dtype, device=self.device)
 
-    @torch.inference_mode()
     def act(self, images: np.ndarray, goals: np.ndarray) -> np.ndarray:
-        """Deterministic actions μ(s).
+        """Deterministic actions μ(s): stages (a) and (b) with the actor (:attr:`stages`).
 
         Parameters
         ----------
         images : ndarray of uint8 {0, 1}, shape (N, W, W, W)
         goals : ndarray, shape (N, 6)
-            Goal inputs (:func:`planner.sim.sensor.goal_vector`).
+            Goal inputs (:func:`planner.sim.framed_sensor.framed_goal_vector`).
 
         Returns
         -------
-        ndarray of float64, shape (N, 2), in [-1, 1]
+        ndarray of float64, shape (N, 2), length ≤ 1 (a plain actor: each component ≤ 1)
         """
-        self.actor.eval()
-        a = self.actor(self.tensor(images, torch.uint8), self.tensor(goals))
-        return a.cpu().numpy().astype(np.float64)
+        return self.stages.actions(np.asarray(images), np.asarray(goals, dtype=np.float32))
 
     def state_dict(self) -> dict[str, Any]:
         """Weights, target weights, optimiser states and the critic-step count."""

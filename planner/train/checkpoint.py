@@ -27,7 +27,7 @@ import torch
 from planner.config import RobotSpec
 from planner.errors import MicrobotError
 from planner.local.networks import Actor, NetworkConfig
-from planner.local.policy_io import checkpoint_network, save_policy
+from planner.local.policy_io import Policy, checkpoint_network, save_policy
 from planner.train.config import TrainConfig
 from planner.train.replay import HindsightReplay
 from planner.util.atomic import atomic_path
@@ -39,6 +39,8 @@ OUTPUTS = {
     "checkpoint": "checkpoint.pt", "replay": "replay.npz", "policy": "policy.safetensors",
     "log": "log.csv", "learning_curve": "learning_curve.png",
 }
+#: The folder of a run's policy snapshots (``snapshots: true``).
+SNAPSHOTS = "snapshots"
 
 
 def rng_states(rngs: dict[str, np.random.Generator]) -> dict[str, dict]:
@@ -73,8 +75,22 @@ def write_run(out: Path, state: dict[str, Any], replay: HindsightReplay, actor: 
     replay.save(out / OUTPUTS["replay"])
     with atomic_path(out / OUTPUTS["checkpoint"]) as tmp:
         torch.save(state, tmp)
-    save_policy(out / OUTPUTS["policy"], actor, cfg.sensor_pixel, robot.v_sp, robot.w_max,
-                cfg.success_radius, info=info, frame=cfg.frame, sensor_rule=cfg.sensor_rule)
+    policy = policy_of(cfg, actor, robot, info)
+    save_policy(out / OUTPUTS["policy"], policy)
+    if cfg.snapshots:  # candidates to choose the shipped file from, by their update count
+        (out / SNAPSHOTS).mkdir(exist_ok=True)
+        save_policy(out / SNAPSHOTS / f"policy-{int(info.get('updates', 0)):06d}.safetensors",
+                    policy)
+
+
+def policy_of(cfg: TrainConfig, actor: Actor, robot: RobotSpec,
+              info: dict[str, Any] | None = None) -> Policy:
+    """The policy a run of ``cfg`` flies: ``actor`` in the config's frame, sensor rule and
+    stages, for the training robot ``robot``."""
+    return Policy(actor, cfg.sensor_pixel, robot.v_sp, robot.w_max, cfg.success_radius,
+                  dict(info or {}), cfg.frame, cfg.sensor_rule, cfg.local_detour, cfg.base_law,
+                  cfg.residual_scale if cfg.action == "residual" else 0.0,
+                  robot.w_max * robot.control_dt)
 
 
 def clear_temporaries(out: Path) -> None:

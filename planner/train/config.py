@@ -18,7 +18,6 @@ import yaml
 
 from planner.errors import MicrobotError
 from planner.local.networks import NetworkConfig
-from planner.local.residual import RESIDUAL_GATES
 from planner.util.textfile import read_text
 
 #: The SI's training environments: five cylinders of height 100 and free space.
@@ -30,6 +29,10 @@ SI_ENVIRONMENTS = (
     "data/train-r50-f00.yaml",
     "free",
 )
+
+
+#: A key of configs written before the stages (:attr:`TrainConfig.local_detour`).
+LEGACY_GATE = "residual_gate"
 
 
 @dataclass
@@ -142,18 +145,22 @@ class TrainConfig:
     """Which voxels are 1: ``cells`` (inside a non-inflated cell or outside the vessel; the
     shipped policy's) or ``feasible`` (where a robot centre would not be feasible)."""
     action: str = "plain"
-    """``plain`` (the SI's tanh actor) or ``residual``: greedy's deadbeat turn plus
-    ``residual_scale · tanh(f_θ)``, the output layer started at zero (docs/method.md §5)."""
+    """``plain`` (the SI's tanh actor: its network is the whole action) or ``residual``: a base
+    law plus ``residual_scale · tanh(f_θ)`` where the way is blocked, greedy's turn where it is
+    clear, the output layer started at zero (:mod:`planner.local.stages`)."""
     residual_scale: float = 0.5
-    """ρ, the residual's authority (``action: residual`` only)."""
+    """ρ, the correction's bound (``action: residual`` only)."""
     residual_base: str = "greedy"
-    """What the residual corrects: ``greedy`` (the deadbeat turn toward the goal) or
-    ``potential`` (the same turn toward the potential field's direction, its tuned gains;
-    :mod:`planner.local.residual`)."""
-    residual_gate: str = "always"
-    """When the residual acts: ``always``; ``ahead`` (only while a voxel ahead of the robot
-    is occupied; an empty view is flown by the base alone); or ``clear`` (only while an
-    occupied voxel lies on the straight way to the goal; elsewhere greedy's turn)."""
+    """The base law the correction adds to: ``greedy`` (the deadbeat turn toward the sub-goal)
+    or ``potential`` (the same turn toward the potential field's direction, its tuned gains)."""
+    local_detour: str = "none"
+    """``sensor``: stage (a) moves the sub-goal onto the way round what blocks the straight way
+    (:mod:`planner.local.look`), in training as in flight; ``none``: the sub-goal is the goal.
+    (Configs written before the stages may carry ``residual_gate``: it is read and ignored, the
+    blocked test being stage (a)'s.)"""
+    init_policy: str = ""
+    """A policy file whose network the actor starts from (fine-tuning; its sizes must match);
+    empty: a fresh network."""
     actor_warmup: int = 0
     """Critic updates before the first actor step: a residual actor starts at greedy and
     should not move on a critic that has not yet learnt anything."""
@@ -187,6 +194,9 @@ class TrainConfig:
     # --- output ----------------------------------------------------------------------------------
     checkpoint_every: float = 600.0
     """Seconds between checkpoints (also written at the end and on Ctrl-C)."""
+    snapshots: bool = False
+    """Also keep the policy of every checkpoint as ``snapshots/policy-UPDATES.safetensors``
+    in the run folder: the candidates ``microbot train --export`` picks the shipped file from."""
     log_every: int = 500
     """Updates between rows of the CSV log."""
     eval_every: int = 5000
@@ -231,6 +241,8 @@ class TrainConfig:
                     raise MicrobotError(f"{source}: {key}: given both at the top level and "
                                         f"under network:")
                 network[key] = value
+            elif key == LEGACY_GATE:  # superseded by stage (a)'s blocked test
+                continue
             elif key not in names:
                 raise MicrobotError(f"{source}: {key}: unknown training option")
             else:
@@ -253,6 +265,11 @@ class TrainConfig:
         if not isinstance(data, dict):
             raise MicrobotError(f"{path}: a training config is a mapping of option: value")
         return TrainConfig.from_dict(data, str(path))
+
+    @property
+    def base_law(self) -> str:
+        """Stage (b)'s base law of this config: ``none`` for a plain actor."""
+        return self.residual_base if self.action == "residual" else "none"
 
     def validate(self, source: str = "config") -> None:
         """Refuse settings that make no sense or would never end.
@@ -297,7 +314,7 @@ class TrainConfig:
             refuse("device", "must be cpu or cuda")
         choices = {"frame": ("authors", "goal-aligned"), "sensor_rule": ("cells", "feasible"),
                    "action": ("plain", "residual"), "residual_base": ("greedy", "potential"),
-                   "residual_gate": RESIDUAL_GATES}
+                   "local_detour": ("none", "sensor")}
         for key, allowed in choices.items():
             if getattr(self, key) not in allowed:
                 refuse(key, f"must be one of {', '.join(allowed)}")

@@ -22,7 +22,7 @@ roughly face-on cell. The actor sees the cell only in its image; the guide *know
   side (v̂⊥ any unit vector ⊥ l when it is on the line);
 - otherwise it turns toward the goal.
 
-Each turn is greedy's deadbeat turn (the whole remaining angle, saturated at |w| = 1), in the
+Each turn is greedy's deadbeat turn (:func:`planner.local.steering.turn_toward`), in the
 robot's own frame (p, e1, e2). Episodes flown by the guide (with the rollout's exploration
 noise) go to the replay memory marked as demonstrations: DDPG learns from them off-policy, and
 the actor loss may add a Q-filtered behaviour-cloning term on them (Nair et al. 2018,
@@ -36,7 +36,6 @@ import numpy as np
 from planner.errors import PlanningError
 from planner.global_planner.planner import GlobalPlanner
 from planner.global_planner.waypoints import ProxyWaypoints
-from planner.sim.frame import frame_components
 
 #: Clearance kept beyond the inflated cell's rim, a (of 0.5, 1.5, 2.5, 4, 6 and 8 a, 4 a flew 200
 #: noisy occluded tasks best: all arrived, in a median 22 steps).
@@ -74,18 +73,6 @@ def detour_directions(positions: np.ndarray, goals: np.ndarray, centres: np.ndar
     blocked = (along < 0.5 * radius) & (size < radius)
     rim = c + radius[:, None] * side + 0.5 * radius[:, None] * line
     return np.where(blocked[:, None], rim - r, g - r)
-
-
-def turn_actions(directions: np.ndarray, p: np.ndarray, e1: np.ndarray, e2: np.ndarray,
-                 turn: float) -> np.ndarray:
-    """Greedy's deadbeat turn toward world ``directions`` (N, 3) as actions (N, 2) in the
-    frames (p, e1, e2): along the part of the direction ⊥ p, of size min(1, angle / turn)
-    (``turn``: rad per step at |w| = 1)."""
-    local = frame_components(directions, p, e1, e2)
-    ahead, side = local[:, 0], local[:, 1:]
-    perp = np.linalg.norm(side, axis=1)
-    size = np.minimum(1.0, np.arctan2(perp, ahead) / turn)
-    return side / np.maximum(perp, 1e-12)[:, None] * size[:, None]
 
 
 #: The proxy rule's look-ahead ℓ the path guide flies with, a (docs/method.md §6's default).

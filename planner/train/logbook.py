@@ -16,10 +16,9 @@ from typing import Sequence
 import numpy as np
 
 from planner.sim.dynamics import RobotState, Simulator
-from planner.sim.sensor import Sensor
 from planner.train.agent import Agent
 from planner.train.config import TrainConfig, curriculum_distance
-from planner.train.observe import Observer
+from planner.local.observe import Observer
 from planner.train.rollout import Rollout, TrainingWorld, train_robot
 from planner.train.tasks import (ANCHOR_SPACING, occluded_world, sample_blocked,
                                  sample_occluded, sample_tasks)
@@ -73,15 +72,13 @@ def evaluate(agent: Agent, worlds: Sequence[TrainingWorld], cfg: TrainConfig, re
     reached, total = 0, 0
     turned, flown = 0.0, 0
     for w in worlds:
-        world, sim, sensor = w.world, w.sim, w.sensor
+        world, sim = w.world, w.sim
         if w.occluded:
             anchors = ANCHOR_SPACING * np.stack([np.arange(per_world), np.zeros(per_world),
                                                  np.zeros(per_world)], axis=1)
             start, heading, goal, cells = sample_occluded(anchors, rng)
             world = occluded_world(cells)
             sim = Simulator(world, train_robot(cfg))
-            sensor = Sensor(world, cfg.network.sensor_width, cfg.sensor_pixel,
-                            rule=cfg.sensor_rule)
         else:
             sample = sample_blocked if w.blocked else sample_tasks
             start, heading, goal = sample(w.world, per_world, distance, distance, rng)
@@ -90,7 +87,7 @@ def evaluate(agent: Agent, worlds: Sequence[TrainingWorld], cfg: TrainConfig, re
         e1 = None
         for _ in range(cfg.max_steps):
             e1, e2 = obs.frames(state.positions, state.orientations, goal, e1)
-            img = obs.images(world, sensor, state.positions, state.orientations, e1, e2)
+            img = obs.images(world, state.positions, state.orientations, e1, e2)
             g = obs.goal_inputs(state.positions, state.orientations, e1, e2, goal)
             before = state.orientations.copy()
             obs.step(sim, state, agent.act(img, g), e1, e2, rng)

@@ -17,7 +17,7 @@ import numpy as np
 
 from planner.sim.framed_sensor import framed_goal_vector
 from planner.sim.sensor import goal_vector
-from planner.train.observe import rebuild_frame
+from planner.local.observe import rebuild_frame
 
 _FIELDS = (
     "img0", "img1", "pos0", "ori0", "pos1", "ori1", "action", "goal", "step", "length", "serial",

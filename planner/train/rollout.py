@@ -3,7 +3,8 @@
 ``n_robots`` robots are spread evenly over the training worlds and stepped together, each
 running its own episode:
 
-1. every robot observes (sensor image, goal input) and acts: ``a = clip(μ(s) + η_OU, -1, 1)``
+1. every robot observes (sensor image, goal input) and acts: ``a = clip(μ(s) + η_OU, -1, 1)``,
+   μ the stages of :mod:`planner.local.stages` it will fly with (detour included)
    (with probability ``random_action_prob`` a uniformly random action instead); a robot of an
    ``occluded`` or ``blocked:`` world whose episode a guide flies (``guide_prob``) takes the
    guide's turn plus the same noise instead of μ(s) (:mod:`planner.train.guide`);
@@ -25,10 +26,11 @@ import numpy as np
 from planner.config import RbcSpec, RobotSpec, VesselSpec, load_scene
 from planner.geometry.world import World
 from planner.sim.dynamics import RobotState, Simulator
-from planner.sim.sensor import Sensor
 from planner.train.config import TrainConfig, curriculum_distance
-from planner.train.guide import PathGuide, detour_directions, turn_actions
-from planner.train.observe import Observer
+from planner.local.observe import Observer
+from planner.local.steering import turn_toward
+from planner.sim.frame import frame_components
+from planner.train.guide import PathGuide, detour_directions
 from planner.train.replay import HindsightReplay
 from planner.train.tasks import (ANCHOR_SPACING, OrnsteinUhlenbeck, occluded_world,
                                  sample_blocked, sample_occluded, sample_tasks)
@@ -61,7 +63,6 @@ class TrainingWorld:
     rbc: RbcSpec
     world: World
     sim: Simulator
-    sensor: Sensor
     slots: np.ndarray
     """Indices (into the robot batch) of the robots in this world."""
     episodes: int = 0
@@ -89,25 +90,21 @@ class TrainingWorld:
             self.cells[s] = cell
         self.world = occluded_world(self.cells)
         self.sim = Simulator(self.world, train_robot(cfg))
-        self.sensor = Sensor(self.world, cfg.network.sensor_width, cfg.sensor_pixel,
-                             rule=cfg.sensor_rule)
 
     def regenerate(self, generation: int, cfg: TrainConfig) -> None:
         """Place the cells of generation ``generation`` (seed rbc.seed + 7919 · generation)."""
         self.generation = generation
         rbc = RbcSpec(self.rbc.volume_fraction, self.rbc.scale,
                       self.rbc.seed + RESEED_STRIDE * generation)
-        self.world, self.sim, self.sensor = make_world(self.vessel, rbc, cfg)
+        self.world, self.sim = make_world(self.vessel, rbc, cfg)
         if self.guide is not None:
             self.guide = PathGuide(self.world)
 
 
-def make_world(vessel: VesselSpec, rbc: RbcSpec, cfg: TrainConfig
-               ) -> tuple[World, Simulator, Sensor]:
-    """A world with its cells placed, the training robot's simulator and the sensor."""
+def make_world(vessel: VesselSpec, rbc: RbcSpec, cfg: TrainConfig) -> tuple[World, Simulator]:
+    """A world with its cells placed and the training robot's simulator."""
     world = World.from_specs(vessel, rbc)
-    return (world, Simulator(world, train_robot(cfg)),
-            Sensor(world, cfg.network.sensor_width, cfg.sensor_pixel, rule=cfg.sensor_rule))
+    return world, Simulator(world, train_robot(cfg))
 
 
 def build_worlds(cfg: TrainConfig) -> list[TrainingWorld]:
@@ -117,8 +114,8 @@ def build_worlds(cfg: TrainConfig) -> list[TrainingWorld]:
         slots = np.arange(i, cfg.n_robots, len(cfg.environments))
         if name == "occluded":
             vessel = VesselSpec("free")
-            world, sim, sensor = make_world(vessel, RbcSpec(), cfg)
-            worlds.append(TrainingWorld(name, vessel, RbcSpec(), world, sim, sensor, slots,
+            world, sim = make_world(vessel, RbcSpec(), cfg)
+            worlds.append(TrainingWorld(name, vessel, RbcSpec(), world, sim, slots,
                                         occluded=True, cells=[None] * len(slots)))
             continue
         blocked = name.startswith(BLOCKED_PREFIX)
@@ -129,9 +126,9 @@ def build_worlds(cfg: TrainConfig) -> list[TrainingWorld]:
             # under the working folder, so a config trains from any folder or an installed wheel
             scene = load_scene(name.removeprefix(BLOCKED_PREFIX))
             vessel, rbc = scene.vessel, scene.rbc
-        world, sim, sensor = make_world(vessel, rbc, cfg)
+        world, sim = make_world(vessel, rbc, cfg)
         guide = PathGuide(world) if blocked and cfg.guide_prob else None
-        worlds.append(TrainingWorld(name, vessel, rbc, world, sim, sensor, slots,
+        worlds.append(TrainingWorld(name, vessel, rbc, world, sim, slots,
                                     blocked=blocked, guide=guide))
     return worlds
 
@@ -232,7 +229,7 @@ class Rollout:
         obs = self.observer
         e1, e2 = obs.frames(start, heading, goal, None)
         self.e1[slots], self.e2[slots] = e1, e2
-        self.images[slots] = obs.images(w.world, w.sensor, start, heading, e1, e2)
+        self.images[slots] = obs.images(w.world, start, heading, e1, e2)
         self.episodes += len(slots)
         w.episodes += len(slots)
 
@@ -272,7 +269,8 @@ class Rollout:
                     toward = detour_directions(pos0[s], self.goals[s],
                                                np.array([c.center for c in cells]),
                                                np.array([c.scale for c in cells]))
-                guide = turn_actions(toward, ori0[s], e10[s], e20[s], self.turn)
+                guide = turn_toward(frame_components(toward, ori0[s], e10[s], e20[s]),
+                                    self.turn)
                 action[s] = np.clip(guide + noise[s], -1, 1)
         demo = self.guided.copy()
         if cfg.random_action_prob:
@@ -291,8 +289,7 @@ class Rollout:
             self.state.orientations[s] = sub.orientations
             e1, e2 = obs.frames(sub.positions, sub.orientations, self.goals[s], e10[s])
             self.e1[s], self.e2[s] = e1, e2
-            self.images[s] = obs.images(w.world, w.sensor, sub.positions, sub.orientations,
-                                        e1, e2)
+            self.images[s] = obs.images(w.world, sub.positions, sub.orientations, e1, e2)
         self.steps += 1
         self.env_steps += 1
         for i in range(cfg.n_robots):

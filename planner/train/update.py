@@ -13,7 +13,11 @@ memory — :func:`ddpg_update` does, in order:
 2. **critic loss** ``L_Q = mean (Q(s, a) - y)²``;
 3. **actor loss**, on every ``policy_delay``-th update only (1: every update)::
 
-       L_μ = -mean Q(s, μ(s)) + λ_a mean μ(s)² + λ_p mean u(s)²      (u: μ before its tanh)
+       L_μ = -mean Q(s, μ(s)) + λ_a mean μ(s)² + λ_p mean u(s)²      (u: f_θ before its tanh)
+
+   with μ(s) the stages' action (:mod:`planner.local.stages`: the network sees the sub-goal of
+   stage (a), its output composed with the base law where the way is blocked), the same
+   composition the robot flies;
 
    taken against the critic as it is *before* this update's step, so both losses see one
    critic; the critic's image features of s serve both (the actor's gradient needs only the
@@ -66,11 +70,15 @@ def ddpg_update(agent: Agent, batch: Batch, cfg: TrainConfig) -> dict[str, float
     img0 = agent.tensor(batch.img0, torch.uint8)
     img1 = agent.tensor(batch.img1, torch.uint8)
     goal0, goal1 = agent.tensor(batch.goal0), agent.tensor(batch.goal1)
+    # Stage (a) and the base law for the batch's goals (relabelled ones included): what the
+    # actor's action at s and the target actor's at s' are composed of, as in flight.
+    stage0 = agent.stages.inputs(batch.img0, batch.goal0).tensors(agent.device)
+    stage1 = agent.stages.inputs(batch.img1, batch.goal1).tensors(agent.device)
     action = agent.tensor(batch.action)
     reward, done = agent.tensor(batch.reward), agent.tensor(batch.done)
 
     # 1. targets
-    y = td_target(agent, img1, goal1, reward, done, cfg)
+    y = td_target(agent, img1, goal1, stage1, reward, done, cfg)
 
     # 2. critic loss
     agent.actor.train()
@@ -87,10 +95,10 @@ def ddpg_update(agent: Agent, batch: Batch, cfg: TrainConfig) -> dict[str, float
         demo = None
         if cfg.demo_bc and batch.demo is not None and batch.demo.any():
             demo = (agent.tensor(batch.demo), action, q.detach())
-        actor_loss = policy_loss(agent, img0, goal0, features.detach(), cfg, demo)
+        actor_loss = policy_loss(agent, img0, goal0, stage0, features.detach(), cfg, demo)
         if cfg.caps_temporal and batch.frame0 is not None:
             actor_loss = actor_loss + cfg.caps_temporal * caps_temporal(
-                agent, batch, img0, goal0, img1, goal1)
+                agent, batch, img0, stage0, img1, stage1)
 
     # 4. gradient steps (both gradients first: the actor's runs through the critic's head)
     agent.critic_opt.zero_grad(set_to_none=True)
@@ -113,20 +121,21 @@ def ddpg_update(agent: Agent, batch: Batch, cfg: TrainConfig) -> dict[str, float
     }
 
 
-def target_action(agent: Agent, img1: torch.Tensor, goal1: torch.Tensor,
+def target_action(agent: Agent, img1: torch.Tensor, stage1: tuple[torch.Tensor, ...],
                   cfg: TrainConfig) -> torch.Tensor:
     """a' = μ'(s'), smoothed with clipped Gaussian noise when ``cfg.target_noise > 0``.
 
     Parameters
     ----------
     img1 : Tensor of uint8, shape (B, W, W, W)
-    goal1 : Tensor, shape (B, 6)
+    stage1 : tuple of Tensor
+        :meth:`~planner.local.stages.StageInputs.tensors` of s' for the batch's goals.
 
     Returns
     -------
     Tensor, shape (B, 2), in [-1, 1] (an inference tensor: call under ``inference_mode``)
     """
-    a_next = agent.actor_target(img1, goal1)
+    a_next = agent.stages.total(agent.actor_target, img1, stage1)
     sigma = cfg.target_noise
     if sigma:
         noise = (torch.randn_like(a_next) * sigma).clamp_(-TARGET_NOISE_CLIP * sigma,
@@ -135,20 +144,21 @@ def target_action(agent: Agent, img1: torch.Tensor, goal1: torch.Tensor,
     return a_next
 
 
-def td_target(agent: Agent, img1: torch.Tensor, goal1: torch.Tensor, reward: torch.Tensor,
-              done: torch.Tensor, cfg: TrainConfig) -> torch.Tensor:
+def td_target(agent: Agent, img1: torch.Tensor, goal1: torch.Tensor,
+              stage1: tuple[torch.Tensor, ...], reward: torch.Tensor, done: torch.Tensor,
+              cfg: TrainConfig) -> torch.Tensor:
     """y = clip(r + γ (1 - done) Q'(s', a'), Q_min, 1), shape (B,), without gradients.
 
     Q_min = 0 with 0/1 rewards; with a collision cost c, −c / (1 − γ)."""
     low = -cfg.collision_cost / (1.0 - cfg.gamma) if cfg.collision_cost else 0.0
     with torch.inference_mode():
-        q_next = agent.critic_target(img1, goal1, target_action(agent, img1, goal1, cfg))
+        q_next = agent.critic_target(img1, goal1, target_action(agent, img1, stage1, cfg))
         y = (reward + cfg.gamma * (1.0 - done) * q_next).clamp_(low, 1.0)
     return y.clone()  # an ordinary tensor again, usable in the autograd graph
 
 
 def policy_loss(agent: Agent, img0: torch.Tensor, goal0: torch.Tensor,
-                critic_features: torch.Tensor, cfg: TrainConfig,
+                stage0: tuple[torch.Tensor, ...], critic_features: torch.Tensor, cfg: TrainConfig,
                 demo: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
                 ) -> torch.Tensor:
     """L_μ = -mean Q(s, μ(s)) + action_l2 · mean μ(s)² + preactivation_l2 · mean u(s)²
@@ -160,8 +170,9 @@ def policy_loss(agent: Agent, img0: torch.Tensor, goal0: torch.Tensor,
     demonstrations the critic rates above the actor's own action (the Q-filter; with
     ``demo_q_filter`` off, every demonstration).
     """
-    pre = agent.actor.preactivation(agent.actor.trunk(img0), goal0)
-    pi = agent.actor.finish(pre, goal0, img0)  # tanh(pre), or base + ρ tanh(pre) (residual)
+    # The actor sees the sub-goal (stage (a)); the critic the goal the reward is for.
+    pre = agent.actor.preactivation(agent.actor.trunk(img0), stage0[0])
+    pi = agent.stages.total(agent.actor, img0, stage0, pre)
     q_pi = agent.critic.head(critic_features, goal0, pi)
     loss = -q_pi.mean()
     if demo is not None:
@@ -177,19 +188,20 @@ def policy_loss(agent: Agent, img0: torch.Tensor, goal0: torch.Tensor,
     return loss
 
 
-def caps_temporal(agent: Agent, batch: Batch, img0: torch.Tensor, goal0: torch.Tensor,
-                  img1: torch.Tensor, goal1: torch.Tensor) -> torch.Tensor:
+def caps_temporal(agent: Agent, batch: Batch, img0: torch.Tensor,
+                  stage0: tuple[torch.Tensor, ...], img1: torch.Tensor,
+                  stage1: tuple[torch.Tensor, ...]) -> torch.Tensor:
     """CAPS's temporal term (Mysore et al. 2021) on world-frame turn vectors:
     ``mean |t(s') − t(s)|²``, t = w1 e1 + w2 e2 with each state's own frame, so a frame that
     rolls between s and s' is not mistaken for a change of steering. Goal-aligned frames only
     (the batch carries them)."""
-    def turn(img, goal, frame):
+    def turn(img, stage, frame):
         e1, e2 = (agent.tensor(v) for v in frame)
-        a = agent.actor(img, goal)
+        a = agent.stages.total(agent.actor, img, stage)
         return a[:, :1] * e1 + a[:, 1:] * e2
 
-    t0 = turn(img0, goal0, batch.frame0)
-    t1 = turn(img1, goal1, batch.frame1)
+    t0 = turn(img0, stage0, batch.frame0)
+    t1 = turn(img1, stage1, batch.frame1)
     return (t1 - t0).square().sum(dim=1).mean()
 
 

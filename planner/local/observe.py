@@ -1,8 +1,10 @@
-"""What a training robot sees and how its action steers, in the config's frame.
+"""The one observer of the local layer: what a robot sees and how its action steers, in the
+policy's frame. Training (:mod:`planner.train.rollout`) and flight
+(:mod:`planner.local.controllers`) both build their frames, images and goal inputs here.
 
-- ``frame: authors`` (the shipped policy's): the sensor's own atan2 frame of p, the goal input
-  of :func:`planner.sim.sensor.goal_vector`, actions sent to :meth:`Simulator.step` — the
-  first version's arithmetic, bit for bit;
+- ``frame: authors`` (the SI's): the sensor's own atan2 frame of p, the goal input of
+  :func:`planner.sim.sensor.goal_vector`, actions sent to :meth:`Simulator.step` in training —
+  the first version's arithmetic, bit for bit;
 - ``frame: goal-aligned`` (docs/method.md §1): e1 along the target offset ⊥ p, the previous
   e1 carried over near the axis (:func:`planner.sim.frame.goal_aligned_frame`); images and
   goal inputs in that frame (:mod:`planner.sim.framed_sensor`), and the action steers as the
@@ -61,11 +63,11 @@ class Observer:
             return goal_aligned_frame(p, np.asarray(goals) - np.asarray(positions), previous_e1)
         return local_frame(p)
 
-    def images(self, world: World, sensor: Sensor, positions: np.ndarray, p: np.ndarray,
+    def images(self, world: World, positions: np.ndarray, p: np.ndarray,
                e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
-        """Sensor images (N, W, W, W) uint8 in the frames given."""
+        """Sensor images (N, W, W, W) uint8 of ``world`` in the frames given."""
         if not self.aligned:
-            return sensor.images(positions, p)
+            return Sensor(world, self.width, self.pixel, self.rule).images(positions, p)
         return framed_images(world, positions, p, e1, e2, self.width, self.pixel, self.rule)
 
     def goal_inputs(self, positions: np.ndarray, p: np.ndarray, e1: np.ndarray,
@@ -80,8 +82,14 @@ class Observer:
         """One control step with ``actions`` (N, 2) in the robots' frames; collisions (N,)."""
         if not self.aligned:
             return sim.step(state, actions, rng)
-        a = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
-        return sim.step_turns(state, a[:, :1] * e1 + a[:, 1:] * e2, rng)
+        return sim.step_turns(state, turn_vectors(np.clip(actions, -1.0, 1.0), e1, e2), rng)
+
+
+def turn_vectors(actions: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:
+    """Stage (c): the world-frame turn ``w1 e1 + w2 e2`` (N, 3) of actions (N, 2) given in the
+    frames (p, e1, e2), what :meth:`Simulator.step_turns` takes."""
+    a = np.asarray(actions, dtype=np.float64).reshape(-1, 2)
+    return a[:, :1] * e1 + a[:, 1:] * e2
 
 
 def rebuild_frame(p: np.ndarray, e1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
