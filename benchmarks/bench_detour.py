@@ -4,7 +4,7 @@ another (the parent commit), side by side in one run.
 Robots at random feasible positions of a crowded vessel (R 12 and R 25, 10 % cells, L 100),
 each with a proxy 12 a ahead along the axis: many of those proxies are behind a cell, so the
 blocked test, the detour's Dijkstra and the network all run. For N robots at once it times the
-controller's whole step (``make_controller("policy", …).act``: observation, stages, mapping),
+controller's whole step (``make_controller("policy", …).turns``: observation, stages, mapping),
 best of ``--repeat``, each tree in its own process, the two alternating ``--rounds`` times so a
 noisy machine slows both alike; it prints each tree's best and the ratio this / other.
 
@@ -40,6 +40,7 @@ out = {}
 for name, radius in (("train-r25-f10", 25.0), ("train-r12-f10", 12.0)):
     world = World.from_scene(load_scene(bundled_scene(name)))
     ctrl = make_controller("policy", Simulator(world, RobotSpec()), policy)
+    step = getattr(ctrl, "turns", None) or ctrl.act  # the parent's controllers had act only
     rng = np.random.default_rng(0)
     for n in (1, 32, 256):
         pos = np.empty((0, 3))
@@ -51,11 +52,11 @@ for name, radius in (("train-r25-f10", 25.0), ("train-r12-f10", 12.0)):
         pos = pos[:n]
         heading = np.tile([0.0, 0.0, 1.0], (n, 1))
         goal = pos + np.array([0.0, 0.0, 12.0])
-        ctrl.act(pos, heading, goal)  # compile and warm up first
+        step(pos, heading, goal)  # compile and warm up first
         best = np.inf
         for _ in range(repeat):
             t0 = time.perf_counter()
-            ctrl.act(pos, heading, goal)
+            step(pos, heading, goal)
             best = min(best, time.perf_counter() - t0)
         out[f"{name} {n}"] = best
 print(json.dumps(out))

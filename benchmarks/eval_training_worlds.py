@@ -6,18 +6,17 @@ script prints the success rate and mean turn per step (rad) per world. The evalu
 play no part in it.
 
     .venv/bin/python benchmarks/eval_training_worlds.py --config models/train-config.yaml \\
-        runs/potential-snap/*.safetensors
+        runs/staged/snapshots/*.safetensors
 """
 
 from __future__ import annotations
 
 import argparse
 
+from planner.io.policy_export import training_world_table
 from planner.local.policy_io import load_policy
-from planner.train.agent import Agent
 from planner.train.config import TrainConfig
-from planner.train.logbook import evaluate
-from planner.train.rollout import BLOCKED_PREFIX, build_worlds
+from planner.train.rollout import BLOCKED_PREFIX
 
 
 def _label(name: str) -> str:
@@ -29,25 +28,15 @@ def _label(name: str) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("policies", nargs="+", help="policy files, or 'init' for the untrained actor")
+    ap.add_argument("policies", nargs="+", help="policy files")
     ap.add_argument("--config", default="models/train-config.yaml")
     ap.add_argument("--tasks", type=int, default=32, help="tasks per world")
     args = ap.parse_args()
     cfg = TrainConfig.load(args.config)
-    worlds = build_worlds(cfg)
-    reach = 0.5 * cfg.network.sensor_width * cfg.sensor_pixel
     for path in args.policies:
-        agent = Agent.for_config(cfg)
-        if path != "init":
-            agent.actor.load_state_dict(load_policy(path).actor.state_dict())
-        scores = {}
-        for w in worlds:
-            if w.name in scores:  # identical occluded worlds: their tasks are the same
-                continue
-            scores[w.name] = evaluate(agent, [w], cfg, reach, per_world=args.tasks)
-        print(path, " | ".join(f"{_label(name)}: "
-                               f"{r['success']:.2f} / {r['turn_per_step']:.2f} rad"
-                               for name, r in scores.items()))
+        rows = training_world_table(load_policy(path), cfg, args.tasks)
+        print(path, " | ".join(f"{_label(r['world'])}: {r['success']:.2f} / "
+                               f"{r['turn_per_step']:.2f} rad" for r in rows), flush=True)
 
 
 if __name__ == "__main__":

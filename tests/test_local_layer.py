@@ -345,3 +345,42 @@ def test_bad_stage_metadata_is_a_model_error(tmp_path, key, value, words):
     save_file(tensors, str(bad), metadata={k: str(v) for k, v in meta.items()})
     with pytest.raises(ModelError, match=words):
         load_policy(bad)
+
+
+def test_training_and_flight_compose_the_same_action(rng):
+    """The agent's μ(s) (training) and the policy controller's turn (flight) from the same
+    observation: the same stages, so the same (w1, w2) for the training robot."""
+    from planner.train.agent import Agent
+    from planner.train.checkpoint import policy_of
+    from planner.train.config import TrainConfig
+    from planner.train.rollout import train_robot
+
+    cfg = TrainConfig.from_dict({"frame": "goal-aligned", "sensor_rule": "feasible",
+                                 "action": "residual", "residual_base": "potential",
+                                 "residual_scale": 1.0, "local_detour": "sensor"})
+    torch.manual_seed(3)
+    agent = Agent.for_config(cfg)
+    with torch.no_grad():
+        agent.actor.out.weight.normal_(0.0, 0.05)  # a correction that is not zero
+    sim = Simulator(_one_cell_world(), train_robot(cfg))
+    ctrl = make_controller("policy", sim, policy_of(cfg, agent.actor, sim.robot))
+    pos = rng.uniform(-3.0, 3.0, (12, 3)) + np.array([0.0, 0.0, 2.0])
+    p = _unit(np.array([0.0, 0.0, 1.0]) + 0.3 * rng.normal(size=(12, 3)))
+    goal = np.tile([0.0, 0.0, 24.0], (12, 1))
+    img, goals, e1, e2 = _observe(sim.world, pos, p, goal)
+    w = agent.act(img, goals)
+    assert agent.stages.inputs(img, goals).blocked.any()
+    turn = ctrl.turns(pos, p, goal)
+    np.testing.assert_allclose(turn, w[:, :1] * e1 + w[:, 1:] * e2, atol=1e-6)
+
+
+def test_every_leg_of_a_flight_starts_with_a_fresh_frame(monkeypatch):
+    from planner.local.controllers import LocalController
+
+    resets = []
+    real = LocalController.reset
+    monkeypatch.setattr(LocalController, "reset", lambda self: resets.append(1) or real(self))
+    scene = SceneSpec(VesselSpec("free"), start=(0.0, 0.0, 0.0), target=(0.0, 0.0, 10.0))
+    run_hierarchical(World.from_scene(scene), scene, "policy", seed=0,
+                     loop=LoopConfig(max_steps=20))
+    assert resets == [1]

@@ -176,7 +176,15 @@ def test_train_exports_a_snapshot_with_its_card(tmp_path):
     agent = Agent.for_config(start_cfg)
     for a, b in zip(agent.actor.state_dict().values(), exported.actor.state_dict().values()):
         assert (a == b).all()
-    bad = runner.invoke(app, ["train", "--export", str(tmp_path / "none.safetensors"),
-                              "--out", str(tmp_path / "m2")])
-    assert bad.exit_code == 2 and "no such snapshot" in bad.stderr
-    assert not (tmp_path / "m2").exists()
+    broken = tmp_path / "broken.json"
+    broken.write_text(json.dumps({"suites": [{"name": "free-8", "runs": "many"}]}))
+    for args, words in [(["--export", str(tmp_path / "none.safetensors")], "no such snapshot"),
+                        (["--export", str(snapshot), "--evaluation", f"x={broken}"],
+                         "is not a whole number"),
+                        (["--export", str(snapshot), "--evaluation", "nolabel"],
+                         "expected LABEL=FILE")]:
+        bad = runner.invoke(app, ["train", *args, "--out", str(tmp_path / "m2")])
+        assert bad.exit_code == 2 and words in bad.stderr, bad.output
+        assert not (tmp_path / "m2").exists()
+    bad = runner.invoke(app, ["train", "--export", str(snapshot)])
+    assert bad.exit_code == 2 and "give --out" in bad.stderr

@@ -24,8 +24,10 @@ def train(
     resume: Optional[Path] = typer.Option(
         None, "--resume", help="Checkpoint file or run folder to continue: networks, "
         "optimisers, counters, curriculum, RNG streams and the replay memory."),
-    out_dir: Path = typer.Option(Path("runs/train"), "--out", help="Run folder: checkpoint.pt, "
-                                 "replay.npz, policy.safetensors, log.csv, learning_curve.png."),
+    out_dir: Optional[Path] = typer.Option(
+        None, "--out", help="Run folder: checkpoint.pt, replay.npz, policy.safetensors, log.csv, "
+        "learning_curve.png (default runs/train); with --export, the folder the policy file "
+        "and its card go to (required)."),
     device: Optional[str] = typer.Option(None, "--device", help="cpu or cuda."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Seed of the whole run."),
     export: Optional[Path] = typer.Option(
@@ -52,6 +54,7 @@ def train(
         return
     if evaluation or notes is not None:
         fail("--evaluation and --notes are for --export")
+    out_dir = out_dir if out_dir is not None else Path("runs/train")
     from planner.train.config import TrainConfig
     from planner.train.ddpg import Trainer
 
@@ -85,13 +88,16 @@ def train(
     emit(result, as_json, _render)
 
 
-def _export(snapshot: Path, out_dir: Path, evaluation: list[str], notes: Optional[Path],
-            as_json: bool) -> None:
-    """`train --export`: the policy file and its card, both written only once both are ready."""
+def _export(snapshot: Path, out_dir: Optional[Path], evaluation: list[str],
+            notes: Optional[Path], as_json: bool) -> None:
+    """`train --export`: the policy file and its card, written together once both are ready."""
     from planner.io.model_card import model_card, read_evaluation
     from planner.io.policy_export import export_policy
+    from planner.train.checkpoint import OUTPUTS
     from planner.util.atomic import atomic_path
 
+    if out_dir is None:
+        fail("--export: give --out DIR, the folder for policy.safetensors and MODEL_CARD.md")
     if not snapshot.is_file():
         fail(f"--export {snapshot}: no such snapshot file")
     tables = {}
@@ -110,16 +116,20 @@ def _export(snapshot: Path, out_dir: Path, evaluation: list[str], notes: Optiona
         except (OSError, UnicodeDecodeError) as exc:
             fail(f"--notes {notes}: cannot read ({exc.__class__.__name__})")
     check_writable_dir(out_dir)
-    facts = export_policy(snapshot, out_dir)
-    card = out_dir / "MODEL_CARD.md"
-    with atomic_path(card) as tmp:
-        Path(tmp).write_text(model_card(facts, tables, text))
-    result = {"policy": str(facts["path"]), "model_card": str(card), "sha256": facts["sha256"],
+    facts = export_policy(snapshot)
+    facts["name"] = OUTPUTS["policy"]
+    card_text = model_card(facts, tables, text)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    policy, card = out_dir / OUTPUTS["policy"], out_dir / "MODEL_CARD.md"
+    with atomic_path(policy) as tmp_policy, atomic_path(card) as tmp_card:
+        Path(tmp_policy).write_bytes(facts["data"])
+        Path(tmp_card).write_text(card_text)
+    result = {"policy": str(policy), "model_card": str(card), "sha256": facts["sha256"],
               "training_worlds": facts["training_worlds"]}
     if as_json:
         emit(result, True, None)
         return
-    out.print(f"wrote {facts['path']} and {card}", markup=False, soft_wrap=True)
+    out.print(f"wrote {policy} and {card}", markup=False, soft_wrap=True)
     for row in facts["training_worlds"]:
         out.print(f"  {row['world']:32s} {row['success']:5.0%}  {row['turn_per_step']:.2f} rad "
                   "per step", markup=False)

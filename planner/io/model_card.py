@@ -72,12 +72,33 @@ def evaluation_table(runs: dict[str, list[dict]]) -> str:
 
 def read_evaluation(path: Path) -> list[dict]:
     """The ``suites`` list of a saved ``microbot evaluate --json`` output (or its
-    ``summary.json``)."""
+    ``summary.json``), each row checked for the keys the card reads.
+
+    Raises
+    ------
+    ValueError
+        Not such a file, naming it and what is wrong.
+    """
     try:
         data = json.loads(Path(path).read_text())
-        return list(data["suites"])
-    except (OSError, ValueError, KeyError, TypeError) as exc:
-        raise ValueError(f"{path}: not the JSON of `microbot evaluate --json` ({exc})") from None
+        suites = data["suites"]
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError) as exc:
+        raise ValueError(f"{path}: not the JSON of `microbot evaluate --json` "
+                         f"({exc.__class__.__name__}: {exc})") from None
+    if not isinstance(suites, list):
+        raise ValueError(f"{path}: \"suites\" is not a list")
+    for i, row in enumerate(suites):
+        if not isinstance(row, dict) or not isinstance(row.get("name"), str):
+            raise ValueError(f"{path}: suite {i} has no name")
+        if not isinstance(row.get("runs"), int):
+            raise ValueError(f"{path}: suite {row['name']}: \"runs\" is not a whole number")
+        for key in ("success_rate", "median_steps", "time_ratio", "time_ratio_se",
+                    "collisions_per_step", "turn_per_step"):
+            value = row.get(key)
+            if value is not None and (isinstance(value, bool)
+                                      or not isinstance(value, (int, float))):
+                raise ValueError(f"{path}: suite {row['name']}: {key} is not a number")
+    return suites
 
 
 def model_card(facts: dict[str, Any], evaluations: dict[str, list[dict]] | None = None,
@@ -93,7 +114,7 @@ def model_card(facts: dict[str, Any], evaluations: dict[str, list[dict]] | None 
            "greedy": "greedy's deadbeat turn", "potential":
            f"the potential law (k_rep {p.gains.k_rep:g}, ρ₀ {p.gains.range_a:g} a)"}[p.base_law]
     lines = [
-        f"# Model card: `{facts['path'].name}`", "",
+        f"# Model card: `{facts['name']}`", "",
         "Written by `microbot train --export` from the run's snapshot "
         f"`{facts['source']}`; the tables below come from the export itself.", "",
         "## What it computes", "",
@@ -102,7 +123,7 @@ def model_card(facts: dict[str, Any], evaluations: dict[str, list[dict]] | None 
         "proxy is clear, else the base law toward the sub-goal plus the network's correction, "
         "bounded by ρ; (c) the world-frame turn, mapped for other robots and flows (SI 3.5).", "",
         "| | |", "|---|---|",
-        f"| file | `{facts['path'].name}`, {facts['bytes'] / 1000:.0f} kB, sha256 "
+        f"| file | `{facts['name']}`, {facts['bytes'] / 1000:.0f} kB, sha256 "
         f"`{facts['sha256'][:16]}…`, safetensors (loading it never runs code) |",
         f"| frame, sensor rule | {p.frame}, {p.sensor_rule} |",
         f"| base law | {law} |",

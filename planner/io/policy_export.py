@@ -9,7 +9,8 @@ metadata. Exporting it:
 2. flies the snapshot's stages on every training world of that config, ``per_world`` fixed
    tasks each (the training log's evaluation, :func:`planner.train.logbook.evaluate`, world by
    world): arrivals and turn per step;
-3. writes the policy file, its ``info`` extended with where it came from.
+3. gives the policy file's bytes, its ``info`` extended with where it came from, for the
+   caller to write beside the card.
 
 Nothing about the policy changes in the export: the file flies exactly as the snapshot did.
 """
@@ -17,6 +18,8 @@ Nothing about the policy changes in the export: the file flies exactly as the sn
 from __future__ import annotations
 
 import hashlib
+import pickle
+import tempfile
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -57,10 +60,11 @@ def run_config(checkpoint: Path) -> TrainConfig:
     try:
         ckpt = torch.load(checkpoint, map_location="cpu", weights_only=True)
         data = dict(ckpt["config"])
-    except (OSError, RuntimeError, KeyError, TypeError, EOFError) as exc:
+    except (OSError, RuntimeError, KeyError, TypeError, EOFError, pickle.UnpicklingError) as exc:
         raise MicrobotError(f"{checkpoint}: not a readable training checkpoint ({exc})") from None
     data["network"] = ckpt.get("network", data.get("network", {}))
     data.pop("init_policy", None)  # the export flies the snapshot's network, not the start
+    data["device"] = "cpu"  # a run trained on a GPU exports on any machine
     return TrainConfig.from_dict(data, str(checkpoint))
 
 
@@ -72,40 +76,42 @@ def training_world_table(policy: Policy, cfg: TrainConfig,
     -------
     list of dict
         ``world`` (its name in the config), ``tasks``, ``success`` (fraction) and
-        ``turn_per_step`` (rad), one per environment of the config, in its order.
+        ``turn_per_step`` (rad), one per distinct environment of the config, in its order.
     """
     agent = Agent.for_config(replace(cfg, threads=1))
-    agent.actor.load_state_dict(policy.actor.state_dict())
+    agent.stages = policy.stages()  # the file's own stages, whatever the config says
     reach = 0.5 * cfg.network.sensor_width * cfg.sensor_pixel
     rows = []
     for world in build_worlds(cfg):
+        if any(r["world"] == world.name for r in rows):  # repeated worlds draw the same tasks
+            continue
         result = evaluate(agent, [world], cfg, reach, per_world, EXPORT_DISTANCE)
         rows.append({"world": world.name, "tasks": per_world, "success": result["success"],
                      "turn_per_step": result["turn_per_step"]})
     return rows
 
 
-def export_policy(snapshot: Path, out_dir: Path, per_world: int = EXPORT_TASKS
-                  ) -> dict[str, Any]:
-    """Write ``out_dir/policy.safetensors`` from ``snapshot`` and return the card's facts.
+def export_policy(snapshot: Path, per_world: int = EXPORT_TASKS) -> dict[str, Any]:
+    """Read ``snapshot``, evaluate it on its run's training worlds, and return the policy
+    file's bytes with the card's facts; nothing is written (the caller writes both at once).
 
     Returns
     -------
     dict
-        ``policy`` (the written :class:`Policy`), ``path``, ``sha256``, ``bytes``,
-        ``parameters``, ``config`` (the run's :class:`TrainConfig`), ``source`` (the snapshot
-        path), ``training_worlds`` (:func:`training_world_table`).
+        ``policy`` (the :class:`Policy`, its ``info`` naming the snapshot), ``data`` (the
+        policy file's bytes), ``sha256``, ``bytes``, ``parameters``, ``config`` (the run's
+        :class:`TrainConfig`), ``source`` (the snapshot path), ``training_worlds``
+        (:func:`training_world_table`).
     """
     snapshot = Path(snapshot)
     policy = load_policy(snapshot)
     cfg = run_config(run_checkpoint(snapshot))
     table = training_world_table(policy, cfg, per_world)
     policy.info = {**policy.info, "exported_from": snapshot.name}
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / OUTPUTS["policy"]
-    save_policy(path, policy)
-    data = path.read_bytes()
-    return {"policy": policy, "path": path, "sha256": hashlib.sha256(data).hexdigest(),
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / OUTPUTS["policy"]
+        save_policy(path, policy)
+        data = path.read_bytes()
+    return {"policy": policy, "data": data, "sha256": hashlib.sha256(data).hexdigest(),
             "bytes": len(data), "parameters": parameter_count(policy.actor), "config": cfg,
             "source": snapshot, "training_worlds": table}

@@ -11,7 +11,9 @@ One control step of :class:`LocalController`, for every robot at once:
    sub-goal, then the turn — greedy's where the way is clear, the base law plus the learned,
    bounded correction where it is blocked;
 4. a policy's turn is scaled by the **speed ratio** ``w*_max v_f / (v* w_max)`` (SI 3.5: the
-   same curvature at speed v_f for another robot) and kept on the unit disk;
+   same curvature at speed v_f for another robot) and saturated as in training
+   (:func:`~planner.local.steering.saturate`: the unit disk, the square for the SI's plain
+   actor);
 5. **stage (c)**: the world-frame turn ``w1 e1 + w2 e2``, its part along p dropped (under flow
    p_f ≠ p, and that part cannot steer p), for :meth:`Simulator.step_turns`.
 
@@ -27,7 +29,7 @@ import numpy as np
 from planner.local.observe import Observer, turn_vectors
 from planner.local.policy_io import LOCAL_DETOURS, Policy, load_policy
 from planner.local.stages import Stages
-from planner.local.steering import effective_direction, limit_disk, speed_ratio
+from planner.local.steering import effective_direction, saturate, speed_ratio
 from planner.sim.dynamics import Simulator
 
 __all__ = ["CONTROLLERS", "LocalController", "make_controller"]
@@ -111,11 +113,10 @@ class LocalController:
         w = self.stages.actions(images, goals, inputs)
         if self.trained_for is not None:
             v_star, w_star = self.trained_for
-            w = limit_disk(w * speed_ratio(v_f, v_star, w_star, self.robot.w_max)[:, None])
+            w = saturate(w * speed_ratio(v_f, v_star, w_star, self.robot.w_max)[:, None],
+                         square=self.stages.square)
         t = turn_vectors(w, e1, e2)
         return t - (t * p).sum(axis=1, keepdims=True) * p
-
-    act = turns
 
 
 def make_controller(kind: str, sim: Simulator, policy: Policy | None = None,

@@ -27,10 +27,13 @@ looks again, with no world at hand. For every robot it
    graph), so the robot flies the route's first leg as straight as the image allows. Without the detour the sub-goal is the proxy.
 
 "Sees" is at the image's resolution: a segment whose voxels are all free may still graze an
-inflated cell between voxel centres; the steering law bends round that. A robot whose voxel
-has no free neighbour (a moving cell pressing it against an end) is given no way at all: its
-way counts as clear and it turns plainly toward the proxy. Where the proxy lies beyond the
-reach, the rest |proxy − v| is taken to the clipped proxy, which the goal input holds.
+inflated cell between voxel centres; the steering law bends round that. Segments are sampled
+at a quarter voxel up to the reach (the way to the proxy); those to the image's corners, up to
+√3 times longer, at proportionally coarser steps. With the detour on, a robot for which the
+image shows no way at all — no free voxel beside it (a moving cell pressing it against an
+end), its own voxel occupied, or no face of the image reachable — counts as clear and turns
+plainly toward the proxy; without the detour it stays blocked. Where the proxy lies beyond
+the reach, the rest |proxy − v| is taken to the clipped proxy, which the goal input holds.
 """
 
 from __future__ import annotations

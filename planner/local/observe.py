@@ -79,10 +79,11 @@ class Observer:
 
     def step(self, sim: Simulator, state: RobotState, actions: np.ndarray, e1: np.ndarray,
              e2: np.ndarray, rng) -> np.ndarray:
-        """One control step with ``actions`` (N, 2) in the robots' frames; collisions (N,)."""
+        """One control step with ``actions`` (N, 2) in the robots' frames, already saturated
+        (:func:`~planner.local.steering.saturate`); collisions (N,)."""
         if not self.aligned:
             return sim.step(state, actions, rng)
-        return sim.step_turns(state, turn_vectors(np.clip(actions, -1.0, 1.0), e1, e2), rng)
+        return sim.step_turns(state, turn_vectors(actions, e1, e2), rng)
 
 
 def turn_vectors(actions: np.ndarray, e1: np.ndarray, e2: np.ndarray) -> np.ndarray:

@@ -1,8 +1,8 @@
-"""The repulsive field of the potential controller, per voxel of the sensor image.
+"""The repulsive field of the potential law, per voxel of the sensor image.
 
-Both the classical ``potential`` controller (:mod:`planner.local.potential`, numpy) and the
-residual actor built on it (:mod:`planner.local.residual`, torch) read the same table: for
-every voxel of a W³ image, the push it gives when occupied (docs/method.md §8),
+The potential law of :mod:`planner.local.stages` (the ``potential`` controller's, and the base
+of the shipped policy) reads this table: for every voxel of a W³ image, the push it gives when
+occupied (docs/method.md §8),
 
     push_v = −(1/ρ_v − 1/ρ_0) / ρ_v² · v̂      (ρ_v = |v| < ρ_0, v ahead: v·p ≥ 0)
 
@@ -19,7 +19,8 @@ import numpy as np
 
 @dataclass(frozen=True)
 class PotentialGains:
-    """Parameters of the repulsive field (tuned values: :mod:`planner.local.potential`)."""
+    """Parameters of the repulsive field (tuned once on the training vessels, docs/method.md §8:
+    ``benchmarks/tune_potential.py``)."""
 
     k_rep: float = 16.0
     """Repulsion gain, a (the field's strength relative to the unit attraction)."""
@@ -60,18 +61,3 @@ def push_table(width: int, pixel: float, gains: PotentialGains) -> np.ndarray:
     push = -(weight[..., None] * unit)
     push[..., 0] = 0.0  # a robot that cannot slow down gains nothing from a push back
     return gains.k_rep * push.reshape(-1, 3)
-
-
-def ahead_mask(width: int, pixel: float) -> np.ndarray:
-    """Voxels ahead of the robot (v·p ≥ 0) within the sensor's half-width W U / 2, (W³,)
-    bool: what the residual actor's gate looks at."""
-    grid = voxel_offsets(width, pixel)
-    rho = np.linalg.norm(grid, axis=-1)
-    return ((grid[..., 0] >= 0) & (rho <= 0.5 * width * pixel)).reshape(-1)
-
-
-def corridor_radius(pixel: float) -> float:
-    """Radius of the corridor round the straight line to the goal that the residual actor's
-    ``clear`` gate looks along, a: half the diagonal of a voxel of edge ``pixel``, so every
-    voxel the line passes through has its centre inside it."""
-    return 0.5 * np.sqrt(3.0) * pixel

@@ -16,9 +16,9 @@ From one sensor image and one goal input per robot (both in the robot's frame):
     without a base law (``none``: the SI's plain actor) is its network everywhere,
     ``tanh f_θ(image, sub-goal)``.
 
-Stage (c), the world-frame turn handed to :meth:`Simulator.step_turns`, is the flight's
-(:mod:`planner.local.controllers`); training steps the same vector
-(:mod:`planner.local.observe`).
+Stage (c), the world-frame turn ``w1 e1 + w2 e2`` handed to :meth:`Simulator.step_turns`, is
+:func:`planner.local.observe.turn_vectors` in flight (:mod:`planner.local.controllers`) and in
+training alike, after the one saturation :func:`planner.local.steering.saturate`.
 
 Greedy's turn and the potential law are numpy (:func:`base_actions`); the composition with the
 network is torch (:func:`compose`), so the critic's gradient reaches f_θ through the total
@@ -132,6 +132,12 @@ class Stages:
         self.push = push_table(width, pixel, gains) if law == "potential" else None
         self.actor = actor
         self.bound = float(bound)
+
+    @property
+    def square(self) -> bool:
+        """Whether the actions fill the square [-1, 1]² (the SI's plain actor, ``none``) rather
+        than the unit disk (:func:`~planner.local.steering.saturate`)."""
+        return self.law == "none"
 
     @property
     def senses(self) -> bool:

@@ -62,6 +62,15 @@ def limit_disk(w: np.ndarray) -> np.ndarray:
     return w / np.maximum(1.0, np.linalg.norm(w, axis=1))[:, None]
 
 
+def saturate(w: np.ndarray, square: bool) -> np.ndarray:
+    """The one limit of an action (N, 2) that is flown, in training as in flight:
+    each component to [-1, 1] (``square``: the SI's plain actor, whose tanh outputs fill the
+    square) or :func:`limit_disk` (every stage-composed turn, which does not depend on the
+    frame's roll)."""
+    w = np.asarray(w, dtype=np.float64)
+    return np.clip(w, -1.0, 1.0) if square else limit_disk(w)
+
+
 def turn_toward(local: np.ndarray, turn: float) -> np.ndarray:
     """Actions that turn toward ``local`` directions, the whole angle in one step if they can.
 

@@ -27,7 +27,7 @@ class Agent:
     network : NetworkConfig
         Sizes of both networks (SI 3.1).
     actor : Actor, optional
-        A ready actor (e.g. a residual one); default a fresh plain :class:`Actor`.
+        A ready network f_θ; default a fresh :class:`Actor`.
     actor_lr, critic_lr : float
         Adam learning rates.
     device : str
@@ -106,7 +106,7 @@ class Agent:
         ----------
         images : ndarray of uint8 {0, 1}, shape (N, W, W, W)
         goals : ndarray, shape (N, 6)
-            Goal inputs (:func:`planner.sim.framed_sensor.framed_goal_vector`).
+            Goal inputs in the robots' frames (:class:`planner.local.observe.Observer`).
 
         Returns
         -------

@@ -3,8 +3,9 @@
 ``n_robots`` robots are spread evenly over the training worlds and stepped together, each
 running its own episode:
 
-1. every robot observes (sensor image, goal input) and acts: ``a = clip(μ(s) + η_OU, -1, 1)``,
-   μ the stages of :mod:`planner.local.stages` it will fly with (detour included)
+1. every robot observes (sensor image, goal input) and acts: ``a = sat(μ(s) + η_OU)``,
+   μ the stages of :mod:`planner.local.stages` it will fly with (detour included), ``sat``
+   flight's saturation (:func:`planner.local.steering.saturate`)
    (with probability ``random_action_prob`` a uniformly random action instead); a robot of an
    ``occluded`` or ``blocked:`` world whose episode a guide flies (``guide_prob``) takes the
    guide's turn plus the same noise instead of μ(s) (:mod:`planner.train.guide`);
@@ -28,7 +29,7 @@ from planner.geometry.world import World
 from planner.sim.dynamics import RobotState, Simulator
 from planner.train.config import TrainConfig, curriculum_distance
 from planner.local.observe import Observer
-from planner.local.steering import turn_toward
+from planner.local.steering import saturate, turn_toward
 from planner.sim.frame import frame_components
 from planner.train.guide import PathGuide, detour_directions
 from planner.train.replay import HindsightReplay
@@ -256,7 +257,9 @@ class Rollout:
         e10, e20 = self.e1.copy(), self.e2.copy()
         goal_in = obs.goal_inputs(pos0, ori0, e10, e20, self.goals)
         noise = self.ou.sample(self.noise_rng)
-        action = np.clip(act(img0, goal_in) + noise, -1, 1)
+        # The one saturation of flight too, so the stored action is the one flown.
+        square = cfg.base_law == "none"
+        action = saturate(act(img0, goal_in) + noise, square)
         if self.guided.any():
             for w in self.worlds:
                 s = w.slots[self.guided[w.slots]]
@@ -271,11 +274,12 @@ class Rollout:
                                                np.array([c.scale for c in cells]))
                 guide = turn_toward(frame_components(toward, ori0[s], e10[s], e20[s]),
                                     self.turn)
-                action[s] = np.clip(guide + noise[s], -1, 1)
+                action[s] = saturate(guide + noise[s], square)
         demo = self.guided.copy()
         if cfg.random_action_prob:
             explore = self.noise_rng.random(cfg.n_robots) < cfg.random_action_prob
-            action[explore] = self.noise_rng.uniform(-1, 1, (int(explore.sum()), 2))
+            action[explore] = saturate(self.noise_rng.uniform(-1, 1, (int(explore.sum()), 2)),
+                                       square)
             demo[explore] = False  # a random action demonstrates nothing
         hits = np.zeros(cfg.n_robots, dtype=np.int64)
         for w in self.worlds:

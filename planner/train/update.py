@@ -26,9 +26,9 @@ memory — :func:`ddpg_update` does, in order:
 5. **soft update** of both target networks, with the actor: ``θ' ← β θ + (1 - β) θ'``
    (β = tau), batch-norm running statistics included.
 
-Speed (docs/method.md §10 measured ~5 updates/s for the plain layers): the trunks use the exact
-binary-image fast path of :mod:`planner.local.networks`, the shared critic features save one
-trunk pass, and target networks run under ``inference_mode``.
+Speed: the trunks use the exact binary-image fast path of :mod:`planner.local.networks`, the
+shared critic features save one trunk pass, and target networks run under ``inference_mode``;
+stage (a) runs on the CPU for s and s' of every batch (benchmarks/README.md has the rates).
 """
 
 from __future__ import annotations
