@@ -132,7 +132,7 @@ def _export(snapshot: Path, out_dir: Optional[Path], evaluation: list[str],
     out.print(f"wrote {policy} and {card}", markup=False, soft_wrap=True)
     for row in facts["training_worlds"]:
         out.print(f"  {row['world']:32s} {row['success']:5.0%}  {row['turn_per_step']:.2f} rad "
-                  "per step", markup=False)
+                  f"per step  {row['collisions_per_step']:.2f} collisions per step", markup=False)
 
 
 class _LearningCurve:

@@ -75,8 +75,9 @@ def training_world_table(policy: Policy, cfg: TrainConfig,
     Returns
     -------
     list of dict
-        ``world`` (its name in the config), ``tasks``, ``success`` (fraction) and
-        ``turn_per_step`` (rad), one per distinct environment of the config, in its order.
+        ``world`` (its name in the config), ``tasks``, ``success`` (fraction),
+        ``turn_per_step`` (rad) and ``collisions_per_step``, one per distinct environment of
+        the config, in its order.
     """
     agent = Agent.for_config(replace(cfg, threads=1))
     agent.stages = policy.stages()  # the file's own stages, whatever the config says
@@ -87,7 +88,8 @@ def training_world_table(policy: Policy, cfg: TrainConfig,
             continue
         result = evaluate(agent, [world], cfg, reach, per_world, EXPORT_DISTANCE)
         rows.append({"world": world.name, "tasks": per_world, "success": result["success"],
-                     "turn_per_step": result["turn_per_step"]})
+                     "turn_per_step": result["turn_per_step"],
+                     "collisions_per_step": result["collisions_per_step"]})
     return rows
 
 

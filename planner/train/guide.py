@@ -37,8 +37,8 @@ from planner.errors import PlanningError
 from planner.global_planner.planner import GlobalPlanner
 from planner.global_planner.waypoints import ProxyWaypoints
 
-#: Clearance kept beyond the inflated cell's rim, a (of 0.5, 1.5, 2.5, 4, 6 and 8 a, 4 a flew 200
-#: noisy occluded tasks best: all arrived, in a median 22 steps).
+#: Clearance kept beyond the inflated cell's rim, a (chosen on noisy occluded tasks:
+#: docs/method.md §5).
 GUIDE_MARGIN = 4.0
 
 

@@ -15,10 +15,10 @@ from typing import Sequence
 
 import numpy as np
 
+from planner.local.observe import Observer
 from planner.sim.dynamics import RobotState, Simulator
 from planner.train.agent import Agent
 from planner.train.config import TrainConfig, curriculum_distance
-from planner.local.observe import Observer
 from planner.train.rollout import Rollout, TrainingWorld, train_robot
 from planner.train.tasks import (ANCHOR_SPACING, occluded_world, sample_blocked,
                                  sample_occluded, sample_tasks)
@@ -65,12 +65,14 @@ def evaluate(agent: Agent, worlds: Sequence[TrainingWorld], cfg: TrainConfig, re
     -------
     dict
         ``success``: fraction of tasks whose robot came within the success radius;
-        ``turn_per_step``: mean angle between consecutive headings (rad) while flying.
+        ``turn_per_step``: mean angle between consecutive headings (rad) while flying;
+        ``collisions_per_step``: collisions per control step while flying (a policy that
+        scrapes along a cell arrives as often as one that flies round it).
     """
     rng = np.random.default_rng(EVAL_SEED)
     obs = Observer.for_config(cfg)
     reached, total = 0, 0
-    turned, flown = 0.0, 0
+    turned, flown, hits = 0.0, 0, 0
     for w in worlds:
         world, sim = w.world, w.sim
         if w.occluded:
@@ -90,7 +92,8 @@ def evaluate(agent: Agent, worlds: Sequence[TrainingWorld], cfg: TrainConfig, re
             img = obs.images(world, state.positions, state.orientations, e1, e2)
             g = obs.goal_inputs(state.positions, state.orientations, e1, e2, goal)
             before = state.orientations.copy()
-            obs.step(sim, state, agent.act(img, g), e1, e2, rng)
+            hit = obs.step(sim, state, agent.act(img, g), e1, e2, rng)
+            hits += int(np.asarray(hit)[~done].sum())
             cos = np.clip((before * state.orientations).sum(axis=1), -1.0, 1.0)
             turned += float(np.arccos(cos)[~done].sum())
             flown += int((~done).sum())
@@ -99,7 +102,8 @@ def evaluate(agent: Agent, worlds: Sequence[TrainingWorld], cfg: TrainConfig, re
                 break
         reached += int(done.sum())
         total += per_world
-    return {"success": reached / total, "turn_per_step": turned / max(flown, 1)}
+    return {"success": reached / total, "turn_per_step": turned / max(flown, 1),
+            "collisions_per_step": hits / max(flown, 1)}
 
 
 def turn_at_zero(agent: Agent, cfg: TrainConfig, reach: float) -> float:
