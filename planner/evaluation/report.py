@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 
 
-def _fmt(x, spec: str) -> str:
+def format_value(x, spec: str) -> str:
+    """``x`` formatted with ``spec``; a dash for a missing or NaN value."""
     return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
 
 
@@ -38,6 +39,6 @@ def markdown_table(suites: list[dict]) -> str:
     for name, ctl in by_name.items():
         rows = [ctl.get(n, {}) for n in names]
         runs = next((r["runs"] for r in rows if r), 0)
-        cells = [" / ".join(_fmt(r.get(key), spec) for r in rows) for key, spec in keys]
+        cells = [" / ".join(format_value(r.get(key), spec) for r in rows) for key, spec in keys]
         lines.append(f"| {name} | {runs} | " + " | ".join(cells) + " |")
     return "\n".join(lines)

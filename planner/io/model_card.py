@@ -16,13 +16,8 @@ from typing import Any
 
 import yaml
 
+from planner.evaluation.report import format_value
 from planner.train.config import TrainConfig
-
-
-def _fmt(x: Any, spec: str) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "—"
-    return format(x, spec)
 
 
 def config_changes(cfg: TrainConfig) -> dict[str, Any]:
@@ -53,7 +48,7 @@ def evaluation_table(runs: dict[str, list[dict]]) -> str:
             if r is None:
                 out.append("·")
                 continue
-            text = _fmt(r.get(key), spec)
+            text = format_value(r.get(key), spec)
             if se and r.get(se) is not None and not math.isnan(r.get(se, math.nan)):
                 text += f" ± {r[se]:.3f}"
             out.append(text)
@@ -136,7 +131,7 @@ def model_card(facts: dict[str, Any], evaluations: dict[str, list[dict]] | None 
         f"{p.greedy_turn:g} rad per step at full turn |",
         f"| success | within {p.success_radius:g} a of the target |",
         f"| training | {info.get('updates', '?')} updates, {info.get('episodes', '?')} episodes, "
-        f"{_fmt(wall, '.0f')} s wall time |", "",
+        f"{format_value(wall, '.0f')} s wall time |", "",
         "## Training config", "",
         "The fields that differ from `TrainConfig`'s defaults (`planner/train/config.py`):", "",
         "```yaml", yaml.safe_dump(config_changes(cfg), sort_keys=False).rstrip(), "```", "",

@@ -92,14 +92,6 @@ class Look:
         # Points along a segment, as fractions of it: ≥ 4 per voxel edge of the longest one.
         self.fractions = np.linspace(0.0, 1.0, int(np.ceil(4 * self.reach / self.pixel)) + 1)
 
-    def voxel_of(self, local: np.ndarray) -> np.ndarray:
-        """Flat voxel index of image-frame points (..., 3) a, -1 outside the image."""
-        half = (self.width - 1) // 2
-        ijk = np.rint(local / self.pixel).astype(np.int64) + half
-        inside = np.all((ijk >= 0) & (ijk < self.width), axis=-1)
-        flat = (ijk[..., 0] * self.width + ijk[..., 1]) * self.width + ijk[..., 2]
-        return np.where(inside, flat, -1)
-
     def occupancy(self, occupied: np.ndarray, local: np.ndarray) -> np.ndarray:
         """The image's occupancy at image-frame points, trilinear between voxel centres.
 

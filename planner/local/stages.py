@@ -140,18 +140,27 @@ class Stages:
         return self.law == "none"
 
     @property
+    def looks(self) -> bool:
+        """Whether stage (a) changes anything: the detour moves the sub-goal, or the turn where
+        the way is blocked differs from greedy's (the potential law, or a correction over a base
+        law; the SI's plain actor is its network everywhere)."""
+        return self.look.detour or self.law == "potential" or (
+            self.law == "greedy" and self.actor is not None)
+
+    @property
     def senses(self) -> bool:
         """Whether the stages read the image at all (greedy alone, without the detour, does
         not: its turn is the same whether the way is blocked or not)."""
-        return self.look.detour or self.law != "greedy" or self.actor is not None
+        return self.looks or self.actor is not None
 
     def inputs(self, images: np.ndarray | None, goals: np.ndarray) -> StageInputs:
         """Stage (a) and the numpy half of stage (b) for images (N, W, W, W) and goal inputs
         (N, 6); ``images`` may be None where :attr:`senses` is False."""
         goals = np.asarray(goals, dtype=np.float32).reshape(-1, 6)
         plain = base_actions("greedy", None, goals, self.turn)
-        if not self.senses:
-            return StageInputs(goals, plain.astype(np.float32), plain.astype(np.float32),
+        if not self.looks:
+            base = np.zeros_like(plain) if self.law == "none" else plain
+            return StageInputs(goals, base.astype(np.float32), plain.astype(np.float32),
                                np.zeros(len(goals), dtype=bool))
         subgoals, blocked = self.look(images, goals)
         base = base_actions(self.law, images, subgoals, self.turn, self.push)

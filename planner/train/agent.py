@@ -16,6 +16,7 @@ from planner.errors import MicrobotError
 from planner.local.networks import Actor, Critic, NetworkConfig
 from planner.local.policy_io import load_policy
 from planner.local.stages import Stages
+from planner.train.checkpoint import policy_of
 from planner.train.rollout import train_robot
 
 
@@ -88,11 +89,8 @@ class Agent:
             except RuntimeError as exc:
                 raise MicrobotError(f"init_policy {cfg.init_policy}: {exc}") from None
         agent = cls(cfg.network, cfg.actor_lr, cfg.critic_lr, cfg.device, actor=actor)
-        robot = train_robot(cfg)
-        agent.stages = Stages(cfg.base_law, robot.w_max * robot.control_dt,
-                              cfg.network.sensor_width, cfg.sensor_pixel,
-                              cfg.local_detour == "sensor", actor=agent.actor,
-                              bound=cfg.residual_scale if cfg.action == "residual" else 0.0)
+        # The stages of the policy file this run writes: one mapping of a config to them.
+        agent.stages = policy_of(cfg, agent.actor, train_robot(cfg)).stages()
         return agent
 
     def tensor(self, x: np.ndarray, dtype=torch.float32) -> torch.Tensor:
