@@ -4,6 +4,9 @@ Importing the package also registers the Gymnasium environment ``microbot/GoalNa
 ``gym.make("microbot:microbot/GoalNav-v0")`` works in a fresh interpreter with gymnasium 1.x
 (which no longer reads entry points); registering imports nothing heavy. Other packages'
 warnings are hidden from the command line's users (:mod:`microbot.quiet`).
+
+``microbot.Navigator`` is :class:`planner.live.Navigator`, the planner in a lab's loop that
+``microbot serve`` wraps (loaded on first use: the command line does not pay for it).
 """
 
 from microbot.quiet import hide_library_warnings
@@ -13,3 +16,11 @@ hide_library_warnings()
 from planner.train.registration import register_envs  # noqa: E402
 
 register_envs()
+
+
+def __getattr__(name: str):
+    if name == "Navigator":
+        from planner.live import Navigator
+
+        return Navigator
+    raise AttributeError(f"module 'microbot' has no attribute {name!r}")

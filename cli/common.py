@@ -77,6 +77,12 @@ LOCAL_DETOUR_OPTION = typer.Option(None, "--local-detour", help="Override the lo
                                    "docs/method.md §4) or none. Default: the policy file's "
                                    "(the shipped one: sensor); none for greedy and potential.")
 
+FLOW_KNOWLEDGE_OPTION = typer.Option("exact", "--flow-knowledge", help="What the controllers are "
+                                     "told of the flow: exact (the true u at the robot), "
+                                     "estimated (from the tracked displacements over the last "
+                                     "10 steps, lagging ~0.1 τ behind; docs/method.md §1) or "
+                                     "none (still fluid assumed).")
+
 
 #: ``--controller`` choices of ``evaluate`` and ``study``, and the controllers each one flies.
 CONTROLLER_SETS = {
@@ -128,7 +134,8 @@ def loop_config(**knobs):
     ----------
     **knobs
         ``LoopConfig`` fields as the options give them (``proxy=``, ``global_map=``,
-        ``replan_every=``, ``local_detour=``, ``lookahead=``, ``spacing=``, ``max_steps=``).
+        ``replan_every=``, ``local_detour=``, ``flow_knowledge=``, ``lookahead=``, ``spacing=``,
+        ``max_steps=``).
 
     Returns
     -------

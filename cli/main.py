@@ -9,6 +9,7 @@ from microbot.commands.evaluate import evaluate
 from microbot.commands.plan import plan
 from microbot.commands.scene import scene
 from microbot.commands.scenes import scenes
+from microbot.commands.serve import serve
 from microbot.commands.simulate import simulate
 from microbot.commands.shortest_path import shortest_path
 from microbot.commands.study import study
@@ -36,6 +37,7 @@ app.command("scenes")(scenes)
 app.command("simulate")(simulate)
 app.command("shortest-path")(shortest_path)
 app.command("survey")(survey)
+app.command("serve")(serve)
 app.command("train")(train)
 
 

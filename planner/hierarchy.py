@@ -40,10 +40,12 @@ from planner.global_planner.planner import GlobalPlan, GlobalPlanner
 from planner.global_planner.replanning import Replanner
 from planner.global_planner.waypoints import ProxyWaypoints
 from planner.local.controllers import make_controller
+from planner.local.estimation import FLOW_KNOWLEDGE, FLOW_WINDOW, Estimator
 from planner.local.policy_io import LOCAL_DETOURS, Policy
 from planner.sim.dynamics import RobotState, Simulator
 from planner.sim.frame import local_frame
 from planner.sim.moving_cells import moving_cells_for
+from planner.sim.tracking import Tracker
 
 #: Success: within this distance of the final target, a (docs/method.md §8).
 SUCCESS_RADIUS = 2.0
@@ -99,8 +101,12 @@ class LoopConfig:
     use its distance field beyond the window)."""
     local_detour: Optional[str] = None
     """Override the local controller's detour (``none`` | ``sensor``,
-    :mod:`planner.local.detour`); None, the default: the controller's own (the policy file's,
+    :mod:`planner.local.look`); None, the default: the controller's own (the policy file's,
     ``none`` for greedy and potential)."""
+    flow_knowledge: str = "exact"
+    """What the controllers are told of the flow (:mod:`planner.local.estimation`): ``exact``
+    the true u at the believed position, ``estimated`` the estimate from the tracked
+    displacements, ``none`` still fluid."""
 
     def __post_init__(self) -> None:
         # One check here, so the loop, the evaluation and the command line need none of their
@@ -142,6 +148,7 @@ class LoopConfig:
         one_of("proxy", PROXY_RULES)
         one_of("global_map", GLOBAL_MAPS)
         one_of("local_detour", LOCAL_DETOURS, optional=True)
+        one_of("flow_knowledge", FLOW_KNOWLEDGE)
 
     def replan_period(self, moving: bool) -> int:
         """Control steps between periodic re-plans (0: none)."""
@@ -184,6 +191,9 @@ class RunRecord:
 
     t: list = field(default_factory=list)
     position: list = field(default_factory=list)
+    observed: list = field(default_factory=list)
+    """Row k: where the controller believed the robot to be after control step k (the truth
+    unless ``robot.tracking`` is set, :mod:`planner.local.estimation`)."""
     orientation: list = field(default_factory=list)
     action: list = field(default_factory=list)
     proxy: list = field(default_factory=list)
@@ -284,6 +294,12 @@ class Flight:
     Attributes
     ----------
     state : RobotState
+    believed : ndarray, shape (3,)
+        Where the controllers and the re-planner believe the robot is, a: the truth, or with
+        ``robot.tracking`` the tracker's report carried forward
+        (:class:`~planner.local.estimation.Estimator`).
+    known_flow : ndarray, shape (3,)
+        The flow they are told of there, a/τ (``loop.flow_knowledge``).
     steps : int
         Control steps flown so far, all legs.
     replans : int
@@ -315,6 +331,12 @@ class Flight:
         self.record = RunRecord() if record else None
         self.on_step = on_step
         self.steps = 0
+        tracking = scene.robot.tracking
+        self.tracker = None if tracking.perfect else Tracker(tracking, seed)
+        self.dt = scene.robot.control_dt
+        self.estimator = Estimator(scene.robot.v_sp, FLOW_WINDOW * self.dt)
+        self._believed_at = -1
+        self._believe()
         self.replans = 0
         self.travelled = 0.0
         self.turned = 0.0
@@ -345,6 +367,30 @@ class Flight:
         """The robot's centre, shape (3,), a (a view)."""
         return self.state.positions[0]
 
+    def _believe(self) -> None:
+        """What the controllers know at the step count now: :attr:`believed` and
+        :attr:`known_flow` (once per step)."""
+        if self._believed_at == self.steps:
+            return
+        self._believed_at = self.steps
+        truth = self.state.positions
+        seen, taken = ((truth.copy(), self.steps) if self.tracker is None
+                       else self.tracker.report(self.steps, truth))
+        self.estimator.measure(taken * self.dt, seen)
+        knowledge, time = self.loop.flow_knowledge, self.state.time
+        if knowledge == "estimated":
+            flow = self.estimator.flow()
+        elif knowledge == "none":
+            flow = np.zeros_like(seen)
+        else:  # over the steps since the measurement: the pulse's mean over them
+            since = (self.steps - taken) * self.dt
+            flow = (self.sim.flow_velocity(seen) * self.sim.flow.factor(taken * self.dt, since)
+                    if since > 0 else self.sim.flow_velocity(seen, time))
+        believed = self.estimator.position(self.steps * self.dt, flow)
+        if knowledge == "exact" and taken != self.steps:
+            flow = self.sim.flow_velocity(believed, time)
+        self.believed, self.known_flow = believed[0], flow[0]
+
     def distance(self, target) -> float:
         """Euclidean distance from the robot to ``target``, a."""
         return float(np.linalg.norm(self.position - np.asarray(target, dtype=float)))
@@ -355,6 +401,7 @@ class Flight:
             return
         rec.t.append(self.state.time)
         rec.position.append(self.position.copy())
+        rec.observed.append(self.believed.copy())
         rec.orientation.append(self.state.orientations[0].copy())
         rec.action.append(np.asarray(action, dtype=float).copy())
         rec.proxy.append(np.asarray(self.proxy, dtype=float).copy())
@@ -400,7 +447,8 @@ class Flight:
         target = np.asarray(target, dtype=float).reshape(3)
         loop = self.loop
         every = loop.replan_period(self.moving)
-        self.proxy = waypoints.update(self.position)
+        self._believe()
+        self.proxy = waypoints.update(self.believed)
         self.ctrl.reset()  # a new leg: no frame carried over from the last one
         self.start_record(target)
         arrived = self.steps if self.distance(target) <= radius else None
@@ -408,11 +456,14 @@ class Flight:
         while (arrived is None or hold) and self.steps < budget:
             before = self.position.copy()
             heading = self.state.orientations[0].copy()
-            turn = self.ctrl.turns(self.state.positions, self.state.orientations,
-                                   self.proxy[None])
+            turn = self.ctrl.turns(self.believed[None], self.state.orientations,
+                                   self.proxy[None], flow=self.known_flow[None])
             self.sim.step_turns(self.state, turn, self.rng)
+            self.estimator.flew(self.steps * self.dt, (self.steps + 1) * self.dt, heading[None],
+                                self.state.orientations)
             self.pushes = int(self.state.pushes[0])
             self.steps += 1
+            self._believe()
             self.travelled += float(np.linalg.norm(self.position - before))
             cos = float(np.dot(heading, self.state.orientations[0]))
             self.turned += math.acos(min(1.0, max(-1.0, cos)))
@@ -421,14 +472,14 @@ class Flight:
                 arrived = self.steps
             replanned = False
             if not inside or hold:
-                self.proxy = waypoints.update(self.position)
+                self.proxy = waypoints.update(self.believed)
                 periodic = every > 0 and self.steps % every == 0
                 if arrived is None and (periodic
                                         or waypoints.stalled(loop.stall_steps, loop.stall_advance)
                                         or waypoints.strayed(loop.stray_distance)):
                     try:
-                        waypoints.replace_path(replan(self.position.copy()))
-                        self.proxy = waypoints.update(self.position)
+                        waypoints.replace_path(replan(self.believed.copy()))
+                        self.proxy = waypoints.update(self.believed)
                         self.replans += 1
                         replanned = True
                     except PlanningError:  # a position the lattice cannot place: keep the guide

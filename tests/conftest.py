@@ -50,10 +50,11 @@ def scene(**blocks):
 
 @pytest.fixture
 def cli():
-    """``cli("plan", "--vessel", ...)``: the Typer app run in-process (a click Result)."""
+    """``cli("plan", "--vessel", ...)``: the Typer app run in-process (a click Result);
+    ``input=`` is its stdin."""
     from typer.testing import CliRunner
 
     from microbot.main import app
 
     runner = CliRunner()
-    return lambda *args: runner.invoke(app, list(args))
+    return lambda *args, input=None: runner.invoke(app, list(args), input=input)

@@ -38,7 +38,8 @@ def test_yaml_defaults_are_the_spec_defaults():
     assert (empty.rbc, empty.flow, empty.robot) == (RbcSpec(), FlowSpec(), RobotSpec())
     spec = VesselSpec("straight")
     assert (empty.vessel.radius, empty.vessel.length) == (spec.radius, spec.length)
-    full = parse_scene({"vessel": {"kind": "straight"}, "robot": dict(vars(RobotSpec())),
+    robot = {**vars(RobotSpec()), "tracking": RobotSpec().tracking.as_yaml()}
+    full = parse_scene({"vessel": {"kind": "straight"}, "robot": robot,
                         "rbc": {"volume_fraction": 0.0, "scale": [1.5, 2.0], "seed": 0}})
     assert full.robot == RobotSpec() and full.rbc == RbcSpec()
 

@@ -12,11 +12,11 @@ import typer
 
 from microbot.commands.study import (PAIRS_HELP, STUDY_HELP, STUDY_MAX_STEPS_HELP,
                                      STUDY_SEED_HELP, STUDY_VESSEL_HELP, run_study)
-from microbot.common import (CONTROLLER_SETS, EXECUTOR_HELP, GLOBAL_MAP_OPTION, JSON_HELP,
-                             LOCAL_DETOUR_OPTION, MODEL_OPTION, PROXY_OPTION, RAY_ADDRESS_OPTION,
-                             REPLAN_EVERY_OPTION, WORKERS_OPTION, check_executor,
-                             check_writable_dir, command, emit, fail, loop_config, out,
-                             print_whole, progress)
+from microbot.common import (CONTROLLER_SETS, EXECUTOR_HELP, FLOW_KNOWLEDGE_OPTION,
+                             GLOBAL_MAP_OPTION, JSON_HELP, LOCAL_DETOUR_OPTION, MODEL_OPTION,
+                             PROXY_OPTION, RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION, WORKERS_OPTION,
+                             check_executor, check_writable_dir, command, emit, fail, loop_config,
+                             out, print_whole, progress)
 
 
 @command
@@ -24,7 +24,9 @@ def evaluate(
     suite: Optional[List[str]] = typer.Option(
         None, "--suite", help="Suite to run (repeatable): free-8, free-flow, free-ratio, "
         "straight, curved, vessel-flow, the sensing suites occluded, blind, lookahead, and "
-        "moving (cells carried by the flow), network (branching vessels). Default: all."),
+        "moving (cells carried by the flow), network (branching vessels), and the suites of "
+        "lab conditions pulsatile (a pulsing flow), tracking (a robot seen late and noisily), "
+        "estimated-flow (a flow the controllers estimate, or do not know). Default: all."),
     seeds: Optional[int] = typer.Option(None, "--seeds", help="Runs per configuration "
                                         "(default: the protocol's 5, 10 or 20)."),
     controller: str = typer.Option("both", "--controller", help="policy, greedy, potential, "
@@ -49,6 +51,7 @@ def evaluate(
                                    " The suites occluded and blind always plan on the vessel."),
     replan_every: Optional[int] = REPLAN_EVERY_OPTION,
     local_detour: Optional[str] = LOCAL_DETOUR_OPTION,
+    flow_knowledge: str = FLOW_KNOWLEDGE_OPTION,
     backend: str = typer.Option("serial", "--backend", help=EXECUTOR_HELP),
     workers: Optional[int] = WORKERS_OPTION,
     ray_address: Optional[str] = RAY_ADDRESS_OPTION,
@@ -78,6 +81,7 @@ def evaluate(
                                            "--global-map": global_map != "cells",
                                            "--replan-every": replan_every is not None,
                                            "--local-detour": local_detour is not None,
+                                           "--flow-knowledge": flow_knowledge != "exact",
                                            "--backend": backend != "serial",
                                            "--workers": workers is not None,
                                            "--ray-address": ray_address is not None})
@@ -91,7 +95,8 @@ def evaluate(
         fail(f"--seeds: must be >= 1 (got {seeds})")
     check_executor(backend, workers)
     loop = loop_config(spacing=spacing, proxy=proxy, global_map=global_map,
-                       replan_every=replan_every, local_detour=local_detour)
+                       replan_every=replan_every, local_detour=local_detour,
+                       flow_knowledge=flow_knowledge)
     check_writable_dir(out_dir)
     controllers = CONTROLLER_SETS[controller]
     if "policy" in controllers:

@@ -7,11 +7,11 @@ from typing import Optional
 
 import typer
 
-from microbot.common import (CONTROLLER_OPTION, GLOBAL_MAP_OPTION, JSON_HELP, LOCAL_DETOUR_OPTION,
-                             LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION, PROXY_OPTION,
-                             REPLAN_EVERY_OPTION, SEED_OPTION, SPACING_OPTION, VESSEL_HELP,
-                             check_flight, check_writable_dir, command, emit, fail, loop_config,
-                             out, parse_vector, progress)
+from microbot.common import (CONTROLLER_OPTION, FLOW_KNOWLEDGE_OPTION, GLOBAL_MAP_OPTION, JSON_HELP,
+                             LOCAL_DETOUR_OPTION, LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION,
+                             PROXY_OPTION, REPLAN_EVERY_OPTION, SEED_OPTION, SPACING_OPTION,
+                             VESSEL_HELP, check_flight, check_writable_dir, command, emit, fail,
+                             loop_config, out, parse_vector, progress)
 from microbot.scenes import build_world, scene_with_overrides
 
 
@@ -37,6 +37,7 @@ def plan(
     global_map: str = GLOBAL_MAP_OPTION,
     replan_every: Optional[int] = REPLAN_EVERY_OPTION,
     local_detour: Optional[str] = LOCAL_DETOUR_OPTION,
+    flow_knowledge: str = FLOW_KNOWLEDGE_OPTION,
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Plan a route with the global lattice, then fly it with the local controller.
@@ -56,7 +57,8 @@ def plan(
     check_flight(controller, max_steps, seed, movie, out_dir)
     loop = loop_config(max_steps=max_steps, lookahead=lookahead, spacing=spacing, proxy=proxy,
                        global_map=global_map, replan_every=replan_every,
-                       local_detour=local_detour)
+                       local_detour=local_detour,
+                       flow_knowledge=flow_knowledge)
     check_writable_dir(out_dir)
     spec = scene_with_overrides(vessel, parse_vector(start, "--start"),
                                 parse_vector(target, "--target"))
@@ -79,7 +81,8 @@ def plan(
     plan_facts = {k: v for k, v in result.plan.summary().items() if not k.endswith("seconds")}
     summary = {**result.summary(), "seed": seed, "scene": str(vessel),
                "vessel_description": spec.vessel.describe(),
-               "start": list(spec.start), "target": list(spec.target), "plan": plan_facts}
+               "start": list(spec.start), "target": list(spec.target),
+               "flow_knowledge": loop.flow_knowledge, "plan": plan_facts}
     outputs = {}
     if out_dir is not None:
         from planner.io.outputs import write_run_outputs

@@ -7,12 +7,13 @@ from typing import Optional
 
 import typer
 
-from microbot.common import (CONTROLLER_OPTION, EXECUTOR_HELP, GLOBAL_MAP_OPTION, JSON_HELP,
-                             LOCAL_DETOUR_OPTION, LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION,
-                             PROXY_OPTION, RAY_ADDRESS_OPTION, REPLAN_EVERY_OPTION, SEED_OPTION,
-                             SPACING_OPTION, VESSEL_HELP, WORKERS_OPTION, check_choice,
-                             check_executor, check_flight, check_positive, check_writable_dir,
-                             command, emit, fail, loop_config, out, parse_vector, progress)
+from microbot.common import (CONTROLLER_OPTION, EXECUTOR_HELP, FLOW_KNOWLEDGE_OPTION,
+                             GLOBAL_MAP_OPTION, JSON_HELP, LOCAL_DETOUR_OPTION, LOOKAHEAD_OPTION,
+                             MODEL_OPTION, MOVIE_OPTION, PROXY_OPTION, RAY_ADDRESS_OPTION,
+                             REPLAN_EVERY_OPTION, SEED_OPTION, SPACING_OPTION, VESSEL_HELP,
+                             WORKERS_OPTION, check_choice, check_executor, check_flight,
+                             check_positive, check_writable_dir, command, emit, fail, loop_config,
+                             out, parse_vector, progress)
 from microbot.scenes import build_world, refuse_moving_cells, scene_with_overrides
 
 
@@ -40,6 +41,7 @@ def survey(
     global_map: str = GLOBAL_MAP_OPTION,
     replan_every: Optional[int] = REPLAN_EVERY_OPTION,
     local_detour: Optional[str] = LOCAL_DETOUR_OPTION,
+    flow_knowledge: str = FLOW_KNOWLEDGE_OPTION,
     out_dir: Optional[Path] = typer.Option(None, "--out", help="Folder for trajectory.csv, "
                                            "waypoints.csv, tour.csv, summary.json, survey.png, "
                                            "scene.glb and view.html (interactive 3D)."),
@@ -67,7 +69,8 @@ def survey(
     check_choice(pattern, PATTERNS, "--pattern")
     check_flight(controller, max_steps, seed, movie, out_dir)
     loop = loop_config(lookahead=lookahead, spacing=spacing, proxy=proxy, global_map=global_map,
-                       replan_every=replan_every, local_detour=local_detour)
+                       replan_every=replan_every, local_detour=local_detour,
+                       flow_knowledge=flow_knowledge)
     for value, name in ((waypoint_spacing, "--waypoint-spacing"),
                         (visit_radius, "--visit-radius")):
         check_positive(value, name)

@@ -25,9 +25,9 @@ from pydantic import BaseModel, ConfigDict, ValidationError, create_model
 from pydantic.functional_validators import BeforeValidator
 from typing_extensions import Annotated
 
-from planner.config.specs import (FLOW_KINDS, MOTION_KINDS, VESSEL_KINDS,
-                                  CellSpec, FlowKind, FlowSpec, MotionKind, MotionSpec, RbcSpec,
-                                  RobotSpec, SceneSpec, VesselKind, VesselSpec)
+from planner.config.specs import (FLOW_KINDS, MOTION_KINDS, VESSEL_KINDS, CellSpec, FlowKind,
+                                  FlowSpec, MotionKind, MotionSpec, PulsatileSpec, RbcSpec,
+                                  RobotSpec, SceneSpec, TrackingSpec, VesselKind, VesselSpec)
 from planner.config.vessel_block import positive, resolve_vessel
 from planner.errors import SceneError
 from planner.util.resources import bundled_scene_names, resolve_scene_path
@@ -177,8 +177,11 @@ _RbcBlock = _yaml_block(
     cells=Optional[Annotated[list[_CellBlock], BeforeValidator(_cell_list)]],  # type: ignore
     yaml_only={"file": (Optional[Text], None)},
 )
-_FlowBlock = _yaml_block(FlowSpec, unset=("velocity", "max_speed"), kind=Literal[FLOW_KINDS])
-_RobotBlock = _yaml_block(RobotSpec)
+_PulsatileBlock = _yaml_block(PulsatileSpec)
+_FlowBlock = _yaml_block(FlowSpec, unset=("velocity", "max_speed", "pulsatile"),
+                         kind=Literal[FLOW_KINDS], pulsatile=_PulsatileBlock)
+_TrackingBlock = _yaml_block(TrackingSpec)
+_RobotBlock = _yaml_block(RobotSpec, unset=("tracking",), tracking=_TrackingBlock)
 
 
 class _SceneFile(_Block):
@@ -284,19 +287,44 @@ def _cells_from_file(name: str, base: Optional[Path]) -> tuple[CellSpec, ...]:
     if not isinstance(data, list):
         raise SceneError(f"rbc.file: {path} must hold a list of cells "
                          "({center, axis, scale} records) or an object with an 'rbcs' list")
+    try:
+        return parse_cell_records(data, "rbc.file")
+    except SceneError as exc:
+        raise SceneError(f"{exc} (in {path})") from None
+
+
+def parse_cell_records(data: list, key: str = "cells") -> tuple[CellSpec, ...]:
+    """Cell records (``{center, axis, scale}`` dicts, as ``microbot scene --json`` prints
+    them) checked as a scene's listed cells are; errors name ``key[i].field``."""
+    if not isinstance(data, list):
+        raise SceneError(f"{key}: expected a list of {{center, axis, scale}} records")
     records = []
     for i, item in enumerate(data):
         try:
             records.append(_CellBlock.model_validate(item).model_dump())
         except ValidationError as exc:
             first = exc.errors()[0]
-            raise SceneError(f"{_describe(first, prefix=f'rbc.file[{i}]')} (in {path})") from None
-    return _listed_cells(records, "rbc.file")
+            raise SceneError(_describe(first, prefix=f"{key}[{i}]")) from None
+    return _listed_cells(records, key)
 
 
 def _resolve_flow(block: Any, vessel: VesselSpec) -> FlowSpec:
     if block is None:
         return FlowSpec()
+    steady = _resolve_flow_kind(block, vessel)
+    if block.pulsatile is None:
+        return steady
+    pulse = PulsatileSpec(**block.pulsatile.model_dump())
+    if block.kind == FlowKind.NONE:
+        raise SceneError("flow.pulsatile: a still fluid has nothing to pulse (flow.kind is "
+                         "none); give a uniform or poiseuille flow")
+    positive("flow.pulsatile.period", pulse.period)
+    if not 0.0 <= pulse.amplitude < 1.0:
+        raise SceneError(f"flow.pulsatile.amplitude: must be in [0, 1) (got {pulse.amplitude:g})")
+    return replace(steady, pulsatile=pulse)
+
+
+def _resolve_flow_kind(block: Any, vessel: VesselSpec) -> FlowSpec:
     if block.kind != FlowKind.UNIFORM and block.velocity is not None:
         raise SceneError(
             f"flow.velocity: only a uniform flow takes a velocity (kind is {block.kind})"
@@ -325,7 +353,8 @@ def _resolve_flow(block: Any, vessel: VesselSpec) -> FlowSpec:
 def _resolve_robot(block: Any) -> RobotSpec:
     if block is None:
         return RobotSpec()
-    spec = RobotSpec(**block.model_dump())
+    given = block.model_dump(exclude={"tracking"})
+    spec = RobotSpec(**given, tracking=_resolve_tracking(block.tracking))
     if spec.v_sp < 0:
         raise SceneError(f"robot.v_sp: must be >= 0 (got {spec.v_sp:g})")
     for key in ("r_vw", "control_dt"):
@@ -335,6 +364,20 @@ def _resolve_robot(block: Any) -> RobotSpec:
     for key in ("d_t", "d_r"):
         if getattr(spec, key) < 0:
             raise SceneError(f"robot.{key}: must be >= 0 (got {getattr(spec, key):g})")
+    return spec
+
+
+def _resolve_tracking(block: Any) -> TrackingSpec:
+    if block is None:
+        return TrackingSpec()
+    spec = TrackingSpec(**block.model_dump())
+    if not (math.isfinite(spec.noise) and spec.noise >= 0):
+        raise SceneError(f"robot.tracking.noise: must be >= 0 (got {spec.noise:g})")
+    if spec.latency < 0:
+        raise SceneError(f"robot.tracking.latency: must be a whole number >= 0 "
+                         f"(got {spec.latency})")
+    if spec.every < 1:
+        raise SceneError(f"robot.tracking.every: must be a whole number >= 1 (got {spec.every})")
     return spec
 
 

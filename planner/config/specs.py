@@ -246,16 +246,75 @@ class RbcSpec:
 
 
 @dataclass(frozen=True)
+class PulsatileSpec:
+    """A flow that pulses with the heart (docs/method.md §1), the YAML's ``flow.pulsatile``:
+    every flow kind is scaled by ``1 + amplitude sin(2π t / period)``, t from the start of the
+    run (τ). Quasi-steady: the profile keeps its shape."""
+
+    period: float = 0.5
+    """T, τ (> 0)."""
+    amplitude: float = 0.0
+    """A, 0 ≤ A < 1 (0: steady)."""
+
+    def factor(self, time_tau, span_tau: float = 0.0):
+        """The flow's scale at ``time_tau`` (τ; a float or an array of times); with
+        ``span_tau`` > 0 its mean over [time_tau, time_tau + span_tau] (what a control step of
+        that length feels)."""
+        w = 2.0 * math.pi / self.period
+        t = np.asarray(time_tau, dtype=np.float64)
+        if span_tau <= 0:
+            out = 1.0 + self.amplitude * np.sin(w * t)
+        else:
+            out = 1.0 + self.amplitude * (np.cos(w * t) - np.cos(w * (t + span_tau))) / (
+                w * span_tau)
+        return float(out) if out.ndim == 0 else out
+
+    def as_yaml(self) -> dict:
+        return {"period": self.period, "amplitude": self.amplitude}
+
+
+@dataclass(frozen=True)
 class FlowSpec:
     """Background flow u(r): none, uniform (``velocity``, a/τ) or Poiseuille (``max_speed``).
 
     ``kind`` is one of :data:`FLOW_KINDS`. ``max_speed`` is the signed centreline speed along
-    the axis tangent (+z): a negative value flows toward z = 0.
+    the axis tangent (+z): a negative value flows toward z = 0. ``pulsatile``, when given,
+    scales the flow in time (:class:`PulsatileSpec`).
     """
 
     kind: str = FlowKind.NONE.value
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     max_speed: float = 0.0
+    pulsatile: Optional[PulsatileSpec] = None
+
+    def factor(self, time_tau, span_tau: float = 0.0):
+        """The pulse's scale of the flow at ``time_tau`` (1 for a steady flow); see
+        :meth:`PulsatileSpec.factor`."""
+        if self.pulsatile is None:
+            return 1.0 if np.ndim(time_tau) == 0 else np.ones(np.shape(time_tau))
+        return self.pulsatile.factor(time_tau, span_tau)
+
+
+@dataclass(frozen=True)
+class TrackingSpec:
+    """How the robot's position is known (docs/method.md §1), the YAML's ``robot.tracking``:
+    what a camera gives the controllers and the re-planner. The simulation's truth is not
+    changed by it."""
+
+    noise: float = 0.0
+    """σ, a: Gaussian noise on each coordinate of every position measured."""
+    latency: int = 0
+    """k, control steps: a measurement reaches the controller this many steps late."""
+    every: int = 1
+    """m, control steps: a new measurement every this many steps (held in between)."""
+
+    @property
+    def perfect(self) -> bool:
+        """True positions, at once, every step (the paper's setting)."""
+        return self.noise == 0 and self.latency == 0 and self.every == 1
+
+    def as_yaml(self) -> dict:
+        return {"noise": self.noise, "latency": self.latency, "every": self.every}
 
 
 @dataclass(frozen=True)
@@ -269,6 +328,8 @@ class RobotSpec:
     control_dt: float = 0.02
     substeps: int = 100
     noise: bool = True
+    tracking: TrackingSpec = TrackingSpec()
+    """What the controllers see of the robot's position (default: the truth, at once)."""
 
     @property
     def w_max(self) -> float:
@@ -322,8 +383,14 @@ class SceneSpec:
             flow["velocity"] = list(self.flow.velocity)
         elif self.flow.kind == FlowKind.POISEUILLE:
             flow["max_speed"] = self.flow.max_speed
+        if self.flow.pulsatile is not None:
+            flow["pulsatile"] = self.flow.pulsatile.as_yaml()
         out["flow"] = flow
-        out["robot"] = dict(vars(self.robot))
+        robot = dict(vars(self.robot))
+        robot.pop("tracking")
+        if not self.robot.tracking.perfect:  # scene files from before stay as they were
+            robot["tracking"] = self.robot.tracking.as_yaml()
+        out["robot"] = robot
         out["start"] = list(self.start)
         out["target"] = list(self.target)
         return out

@@ -25,12 +25,8 @@ ROW_COLUMNS = ["suite", "config", "group", "seed", "controller", "reached", "ste
                "final_distance", "path_length", "lattice_length", "time_ratio", "collisions",
                "replans", "trajectory_length", "turn_per_step", "pushes", "global_map", "proxy",
                "model", "model_hash", "local_detour", "replan_every", "flow_knowledge",
-               "detour_steps"]
-
-#: What the global layer knows of the flow: the exact field, for now (a row records it so that
-#: runs with a flow the robot only estimates can be told apart later).
-FLOW_KNOWLEDGE = "exact"
-
+               "detour_steps", "tracking_noise", "tracking_latency", "tracking_every",
+               "pulse_period", "pulse_amplitude"]
 
 @functools.lru_cache(maxsize=4)
 def cached_policy(path: Optional[str]):
@@ -57,8 +53,9 @@ def flown_with(case: Case, controller: str, loop: LoopConfig,
     ``model`` and ``model_hash`` (:func:`model_identity`; empty for greedy and potential),
     ``local_detour`` (the override, else the policy file's own, ``none`` for greedy and
     potential), ``global_map``, ``proxy``, ``replan_every`` (the interval the loop used: its
-    default depends on whether the cells move) and ``flow_knowledge``. ``loop`` is the case's
-    (:func:`case_loop`).
+    default depends on whether the cells move), ``flow_knowledge``, the scene's tracking (σ,
+    k, m: 0, 0, 1 for the truth) and its pulse (period and amplitude, empty for a steady
+    flow). ``loop`` is the case's (:func:`case_loop`).
     """
     path, digest, own_detour = "", "", "none"
     if controller == "policy":
@@ -68,16 +65,27 @@ def flown_with(case: Case, controller: str, loop: LoopConfig,
             "local_detour": loop.local_detour or own_detour, "global_map": loop.global_map,
             "proxy": loop.proxy,
             "replan_every": loop.replan_period(moving=case.scene.rbc.motion.moving),
-            "flow_knowledge": FLOW_KNOWLEDGE}
+            "flow_knowledge": loop.flow_knowledge,
+            **_conditions(case.scene)}
+
+
+def _conditions(scene) -> dict:
+    """The lab conditions a scene flies under: its tracking and its pulse."""
+    tracking, pulse = scene.robot.tracking, scene.flow.pulsatile
+    return {"tracking_noise": tracking.noise, "tracking_latency": tracking.latency,
+            "tracking_every": tracking.every,
+            "pulse_period": "" if pulse is None else pulse.period,
+            "pulse_amplitude": "" if pulse is None else pulse.amplitude}
 
 
 def case_loop(case: Case, loop: Optional[LoopConfig] = None) -> LoopConfig:
     """The loop a case flies: ``loop`` (default: ``LoopConfig()``) with the case's step
-    budget, and the case's own proxy rule or global map (the sensing suites') where it has
-    one."""
+    budget, and the case's own proxy rule, global map (the sensing suites') or flow knowledge
+    (``estimated-flow``'s) where it has one."""
     loop = loop or LoopConfig()
     return replace(loop, max_steps=case.max_steps, proxy=case.proxy or loop.proxy,
-                   global_map=case.global_map or loop.global_map)
+                   global_map=case.global_map or loop.global_map,
+                   flow_knowledge=case.flow_knowledge or loop.flow_knowledge)
 
 
 def fly_case(case: Case, controllers: tuple[str, ...], loop: LoopConfig,

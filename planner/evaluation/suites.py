@@ -23,8 +23,8 @@ from typing import Iterator, Optional
 
 import numpy as np
 
-from planner.config import (CellSpec, FlowKind, FlowSpec, RbcSpec, RobotSpec, SceneSpec,
-                            VesselSpec, default_endpoints, load_scene)
+from planner.config import (CellSpec, FlowKind, FlowSpec, PulsatileSpec, RbcSpec, RobotSpec,
+                            SceneSpec, TrackingSpec, VesselSpec, default_endpoints, load_scene)
 from planner.config.specs import MotionKind, MotionSpec
 from planner.evaluation.compare import standard_error
 
@@ -47,6 +47,8 @@ class Case:
     """The suite's own global map (None: the caller's)."""
     proxy: Optional[str] = None
     """The suite's own proxy rule (None: the caller's)."""
+    flow_knowledge: Optional[str] = None
+    """What the suite tells the controllers of the flow (None: the caller's)."""
 
     @property
     def name(self) -> str:
@@ -59,7 +61,9 @@ class Suite:
 
     ``configs`` holds ``(name, make)`` pairs, ``make(i)`` the scene of run i, or
     ``(name, make, budget)`` where one configuration has its own step budget, or
-    ``(name, make, budget, global_map)`` where it has its own global map too.
+    ``(name, make, budget, global_map)`` where it has its own global map too, or
+    ``(name, make, budget, global_map, flow_knowledge[, runs])`` (``runs``: this
+    configuration's own default number of runs).
     ``global_map`` and ``proxy`` are the suite's own settings (None: the caller's).
     """
 
@@ -75,9 +79,12 @@ class Suite:
         n = self.default_runs if runs is None else runs
         for config_name, make, *more in self.configs:
             budget = more[0] if more else self.budget
-            global_map = more[1] if len(more) > 1 else self.global_map
-            for i in range(n):
-                yield Case(self.name, config_name, i, make(i), budget, global_map, self.proxy)
+            global_map = more[1] if len(more) > 1 and more[1] else self.global_map
+            knowledge = more[2] if len(more) > 2 else None
+            count = more[3] if len(more) > 3 and runs is None else n
+            for i in range(count):
+                yield Case(self.name, config_name, i, make(i), budget, global_map, self.proxy,
+                           knowledge)
 
 
 def _robot(**kw) -> RobotSpec:
@@ -90,7 +97,9 @@ def random_direction(seed: int) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
-def _free_configs(robot=None, flow_speed=None, label=""):
+def _free_configs(robot=None, flow_speed=None, label="", extra=()):
+    """One configuration per free-8 target (its signs end the name); ``extra`` follows the
+    make in each tuple (budget, global map, flow knowledge)."""
     configs = []
     for t, target in enumerate(FREE_TARGETS):
         def make(i: int, t=t):
@@ -100,7 +109,7 @@ def _free_configs(robot=None, flow_speed=None, label=""):
             return SceneSpec(vessel=VesselSpec("free"), robot=robot or RobotSpec(), flow=flow,
                              start=(0.0, 0.0, 0.0), target=target)
         sign = "".join("+" if c > 0 else "-" for c in target)
-        configs.append((f"{label}{sign}", make))
+        configs.append((f"{label}{sign}", make, *extra))
     return tuple(configs)
 
 
@@ -160,12 +169,19 @@ def _occluded():
 _SENSED = ((50, 0.10), (25, 0.10), (12, 0.10))
 
 
-def _vessel_flow():
+#: vessel-flow's budget: twice the straight-line time at the net speed against the flow (500
+#: was that time itself, which no Brownian robot meets: every controller scored 0 %).
+VESSEL_FLOW_BUDGET = 1000
+
+
+def _vessel_flow(knowledge: Optional[str] = None):
     vessel = VesselSpec("straight", radius=50, length=500)
     out = []
     for label, sign in [("with", 1.0), ("against", -1.0)]:
         flow = FlowSpec(FlowKind.UNIFORM, (0.0, 0.0, sign * 0.5 * RobotSpec().v_sp))
-        out.append((f"R50-f05-{label}", _vessel_config(vessel, 0.05, flow)))
+        name = f"R50-f05-{label}" + (f"-{knowledge}" if knowledge else "")
+        out.append((name, _vessel_config(vessel, 0.05, flow), VESSEL_FLOW_BUDGET, None,
+                    knowledge, 20))
     return tuple(out)
 
 
@@ -215,6 +231,74 @@ def _network():
     return tuple(configs)
 
 
+#: pulsatile (docs/method.md §8): moving cells in a Poiseuille flow of this centreline speed that
+#: pulses with amplitude A and these periods (τ).
+PULSE_SPEED = 40.0
+PULSE_AMPLITUDE = 0.5
+PULSE_PERIODS = (0.25, 0.5)
+
+
+def _pulsatile():
+    """Straight R 25 L 300 (as ``moving``) and the bundled bifurcation's root to each leaf (as
+    ``network``), 10 % cells riding the pulsing flow."""
+    motion = MotionSpec(kind=MotionKind.FLOW)
+    configs = []
+    for period in PULSE_PERIODS:
+        flow = FlowSpec(kind=FlowKind.POISEUILLE, max_speed=PULSE_SPEED,
+                        pulsatile=PulsatileSpec(period, PULSE_AMPLITUDE))
+        vessel = VesselSpec("straight", radius=25, length=300)
+        configs.append((f"R25-T{period:g}", _vessel_config(vessel, MOVING_FRACTION, flow, motion),
+                        MOVING_BUDGET))
+        vessel = load_scene("bifurcation").vessel
+        arrays = vessel.network_arrays()
+        for k in range(1, len(arrays.open_nodes)):
+            def make(i: int, vessel=vessel, target=arrays.inside_point(k), flow=flow):
+                rbc = RbcSpec(NETWORK_FRACTION, RbcSpec().scale, 1000 + i, motion=motion)
+                return SceneSpec(vessel=vessel, rbc=rbc, flow=flow, start=arrays.inside_point(0),
+                                 target=target)
+            configs.append((f"bifurcation-end{k}-T{period:g}", make, NETWORK_BUDGET))
+    return tuple(configs)
+
+
+#: tracking (docs/method.md §8): the camera's noise (a) and the latencies (control steps).
+TRACKING_NOISE = 0.5
+TRACKING_LATENCIES = (0, 3, 8)
+
+
+def _tracking():
+    """Straight R 25 f 10 % and free space in a uniform flow of 0.5 v_sp (run i: free-8 target
+    i mod 8), the robot tracked with noise σ and each latency."""
+    vessel = VesselSpec("straight", radius=25, length=500)
+    straight = _vessel_config(vessel, 0.10)
+    configs = []
+    for k in TRACKING_LATENCIES:
+        robot = replace(RobotSpec(), tracking=TrackingSpec(TRACKING_NOISE, k, 1))
+
+        def tracked(i: int, robot=robot) -> SceneSpec:
+            return replace(straight(i), robot=robot)
+
+        def free(i: int, robot=robot) -> SceneSpec:
+            t = i % len(FREE_TARGETS)
+            flow = FlowSpec(FlowKind.UNIFORM, tuple(50.0 * random_direction(8 * i + t)))
+            return SceneSpec(vessel=VesselSpec("free"), robot=robot, flow=flow,
+                             start=(0.0, 0.0, 0.0), target=FREE_TARGETS[t])
+        configs.append((f"R25-f10-lat{k}", tracked, STRAIGHT_BUDGET))
+        configs.append((f"free-u0.5-lat{k}", free, 500))
+    return tuple(configs)
+
+
+def _estimated_flow():
+    """free-flow and vessel-flow with the flow estimated from the tracked motion, and with no
+    flow known at all."""
+    configs = ()
+    for knowledge in ("estimated", "none"):
+        for speed in (0.5, 0.8):
+            configs += _free_configs(flow_speed=speed * 100, label=f"u{speed:g}-{knowledge}",
+                                     extra=(500, None, knowledge))
+        configs += _vessel_flow(knowledge)
+    return configs
+
+
 SUITES: dict[str, Suite] = {
     s.name: s
     for s in [
@@ -230,7 +314,7 @@ SUITES: dict[str, Suite] = {
               "(25, 10 %), (12, 10 %)", 500, 20, _straight()),
         Suite("curved", "curved vessels r1 = 5, 15 with f = 0, 10 %", 800, 10, _curved()),
         Suite("vessel-flow", "R 50, f 5 %, axial uniform flow 0.5 v_sp with and against",
-              500, 20, _vessel_flow()),
+              VESSEL_FLOW_BUDGET, 20, _vessel_flow()),
         # The sensing suites (docs/method.md §8): the global layer does not see the cells, or
         # hands over proxies that may hide behind them.
         Suite("occluded", "free space, one face-on cell (scale 2) halfway to a target 24 a "
@@ -250,6 +334,17 @@ SUITES: dict[str, Suite] = {
         Suite("network", "data/bifurcation.yaml (a trunk, two branches) and the default tree "
               "(data/tree.yaml, 8 leaves), 10 % cells: the root's open end to every leaf",
               NETWORK_BUDGET, 5, _network()),
+        # The suites of lab conditions (docs/method.md §8): the controllers no longer know
+        # everything, or the flow changes in time.
+        Suite("pulsatile", "moving cells in Poiseuille flow (max_speed 40) pulsing with A 0.5, "
+              "T 0.25 and 0.5 τ: straight R 25 L 300, and the bundled bifurcation root → "
+              "each leaf", MOVING_BUDGET, 10, _pulsatile()),
+        Suite("tracking", "the robot tracked with noise 0.5 a and latency 0, 3, 8 steps: "
+              "straight R 25 f 10 %, and free space in uniform flow 0.5 v_sp", STRAIGHT_BUDGET,
+              10, _tracking()),
+        Suite("estimated-flow", "free-flow (0.5, 0.8 v_sp) and vessel-flow with the flow "
+              "estimated from the tracked motion, and with none known", 500, 5,
+              _estimated_flow()),
     ]
 }
 
@@ -258,7 +353,8 @@ def group_of(case: Case) -> str:
     """The reported group: free suites report per flow/ratio value, vessels per config."""
     if case.suite in ("free-8", "occluded"):
         return case.suite
-    if case.suite in ("free-flow", "free-ratio"):
+    if case.suite in ("free-flow", "free-ratio") or (
+            case.suite == "estimated-flow" and case.scene.vessel.kind == "free"):
         return f"{case.suite}/{case.config.rstrip('+-')}"
     return case.name
 

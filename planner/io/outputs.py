@@ -15,8 +15,11 @@ import numpy as np
 from planner.io.moving_cells import record_cells, write_cells
 from planner.util.atomic import staged_directory
 
+#: x, y, z are the truth; observed_* where the controllers believed the robot to be (the same
+#: unless ``robot.tracking`` is set).
 TRAJECTORY_COLUMNS = ["step", "t", "x", "y", "z", "px", "py", "pz", "w1", "w2", "proxy_x",
-                      "proxy_y", "proxy_z", "distance", "collisions", "replanned"]
+                      "proxy_y", "proxy_z", "distance", "collisions", "replanned", "observed_x",
+                      "observed_y", "observed_z"]
 PATH_COLUMNS = ["kind", "index", "x", "y", "z"]
 
 
@@ -32,6 +35,8 @@ def write_trajectory(path: Path, record, extra: Optional[dict[str, np.ndarray]] 
         arrays as integers).
     """
     r = record.arrays()
+    # A record without beliefs (written by hand, or from before tracking) believed the truth.
+    observed = r["observed"] if len(r["observed"]) == len(r["t"]) else r["position"]
     extra = extra or {}
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
@@ -39,7 +44,8 @@ def write_trajectory(path: Path, record, extra: Optional[dict[str, np.ndarray]] 
         for k in range(len(r["t"])):
             w.writerow([k, r["t"][k], *r["position"][k], *r["orientation"][k], *r["action"][k],
                         *r["proxy"][k], r["distance"][k], r["collisions"][k],
-                        int(r["replans"][k]), *(values[k] for values in extra.values())])
+                        int(r["replans"][k]), *observed[k],
+                        *(values[k] for values in extra.values())])
 
 
 def write_paths(path: Path, plan) -> None:

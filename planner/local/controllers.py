@@ -15,7 +15,12 @@ One control step of :class:`LocalController`, for every robot at once:
    (:func:`~planner.local.steering.saturate`: the unit disk, the square for the SI's plain
    actor);
 5. **stage (c)**: the world-frame turn ``w1 e1 + w2 e2``, its part along p dropped (under flow
-   p_f ≠ p, and that part cannot steer p), for :meth:`Simulator.step_turns`.
+   p_f ≠ p, and that part cannot steer p), for :meth:`Simulator.step_turns`. Where the turn
+   is a law's (greedy's toward the proxy, or the classical controllers' law where blocked:
+   :meth:`~planner.local.stages.Stages.law_directions`), p is instead turned, the whole angle
+   in one step if it can, to the **crab angle**: the heading whose motion ``v_sp p + u``
+   points where the law wants to go (:func:`~planner.local.steering.crab_heading`), with the
+   flow the controller is given. In still fluid both are the same turn.
 
 The three controllers differ only in their stages: ``greedy`` is the greedy law with no
 correction (blind unless the detour is on), ``potential`` the potential law with no correction,
@@ -29,7 +34,8 @@ import numpy as np
 from planner.local.observe import Observer, turn_vectors
 from planner.local.policy_io import LOCAL_DETOURS, Policy, load_policy
 from planner.local.stages import Stages
-from planner.local.steering import effective_direction, saturate, speed_ratio
+from planner.local.steering import (crab_heading, effective_direction, saturate,
+                                    speed_ratio, turn_to_heading)
 from planner.sim.dynamics import Simulator
 
 __all__ = ["CONTROLLERS", "LocalController", "make_controller"]
@@ -81,15 +87,18 @@ class LocalController:
         self.previous_e1 = None
 
     def turns(self, positions: np.ndarray, orientations: np.ndarray,
-              targets: np.ndarray) -> np.ndarray:
+              targets: np.ndarray, flow: np.ndarray | None = None) -> np.ndarray:
         """World-frame turn vectors (N, 3), ⊥ p, length ≤ 1 (1: a turn rate of w_max).
 
         Parameters
         ----------
         positions, orientations : ndarray, shape (N, 3)
-            Robot centres (a) and unit propulsion directions p.
+            Robot centres (a) as the controller knows them, and unit propulsion directions p.
         targets : ndarray, shape (N, 3) or (3,)
             The proxies the global layer hands on, a.
+        flow : ndarray, shape (N, 3) or (3,), optional
+            The flow u the controller knows at each robot, a/τ (``--flow-knowledge``);
+            default: the simulator's steady flow at ``positions``.
         """
         positions = np.asarray(positions, dtype=np.float64).reshape(-1, 3)
         p = np.asarray(orientations, dtype=np.float64).reshape(-1, 3)
@@ -97,7 +106,9 @@ class LocalController:
                                   positions.shape)
         if self.robot.w_max <= 0:  # a passive particle cannot steer
             return np.zeros_like(positions)
-        p_f, v_f = effective_direction(p, self.sim.flow_velocity(positions), self.robot.v_sp)
+        u = (self.sim.flow_velocity(positions) if flow is None else
+             np.broadcast_to(np.asarray(flow, dtype=np.float64).reshape(-1, 3), positions.shape))
+        p_f, v_f = effective_direction(p, u, self.robot.v_sp)
         prev = self.previous_e1
         if prev is not None and len(prev) != len(positions):
             prev = None
@@ -116,7 +127,21 @@ class LocalController:
             w = saturate(w * speed_ratio(v_f, v_star, w_star, self.robot.w_max)[:, None],
                          square=self.stages.square)
         t = turn_vectors(w, e1, e2)
-        return t - (t * p).sum(axis=1, keepdims=True) * p
+        t -= (t * p).sum(axis=1, keepdims=True) * p
+        # A law's turn steers p by the crab angle: the heading whose motion v_sp p + u points
+        # where the law wants to go. In still fluid that is the stages' own turn, kept as it
+        # is so that runs without flow fly exactly as before.
+        rows, local = self.stages.law_directions(images, goals, inputs)
+        in_flow = np.any(u != 0, axis=1)
+        if (rows & in_flow).any():
+            keep = in_flow[rows]
+            rows = rows & in_flow
+            local = local[keep]
+            moving = local[:, :1] * p_f[rows] + local[:, 1:2] * e1[rows] + local[:, 2:] * e2[rows]
+            heading = crab_heading(moving, u[rows], self.robot.v_sp)
+            t[rows] = turn_to_heading(p[rows], heading,
+                                      self.robot.w_max * self.robot.control_dt)
+        return t
 
 
 def make_controller(kind: str, sim: Simulator, policy: Policy | None = None,

@@ -41,23 +41,28 @@ from planner.local.steering import turn_toward
 BASE_LAWS = ("none", "greedy", "potential")
 
 
-def base_actions(law: str, images: np.ndarray | None, goals: np.ndarray, turn: float,
-                 push: np.ndarray | None = None) -> np.ndarray:
-    """The base law's turn (N, 2) in the frame, toward the goal inputs ``goals`` (N, 6).
-
-    ``greedy``: :func:`~planner.local.steering.turn_toward` the goal offset (its first three
-    entries). ``potential``: the same turn toward ĝ + images · push (``push``: the table of
-    :func:`~planner.local.repulsion.push_table`, (W³, 3); ``images`` (N, W, W, W)). ``none``:
-    zeros.
-    """
+def base_directions(law: str, images: np.ndarray | None, goals: np.ndarray,
+                    push: np.ndarray | None = None) -> np.ndarray:
+    """Where the base law wants the robot to move (N, 3), in the frame, for the goal inputs
+    ``goals`` (N, 6): ``greedy`` the goal offset (their first three entries), ``potential``
+    ĝ + images · push (``push``: the table of :func:`~planner.local.repulsion.push_table`,
+    (W³, 3); ``images`` (N, W, W, W)). Not for ``none``, which has no direction of its own."""
     goals = np.asarray(goals, dtype=np.float64).reshape(-1, 6)
-    if law == "none":
-        return np.zeros((len(goals), 2))
     g = goals[:, :3]
     if law == "potential":
         g = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-12)
         g = g + np.asarray(images).reshape(len(g), -1).astype(np.float64) @ push
-    return turn_toward(g, turn)
+    return g
+
+
+def base_actions(law: str, images: np.ndarray | None, goals: np.ndarray, turn: float,
+                 push: np.ndarray | None = None) -> np.ndarray:
+    """The base law's turn (N, 2) in the frame, toward the goal inputs ``goals`` (N, 6):
+    :func:`~planner.local.steering.turn_toward` :func:`base_directions`; ``none``: zeros."""
+    goals = np.asarray(goals, dtype=np.float64).reshape(-1, 6)
+    if law == "none":
+        return np.zeros((len(goals), 2))
+    return turn_toward(base_directions(law, images, goals, push), turn)
 
 
 def compose(pre: torch.Tensor, base: torch.Tensor, plain: torch.Tensor,
@@ -185,6 +190,30 @@ class Stages:
                                 s.blocked[rows]).tensors(device)
                 out[rows] = self.total(net, img, t).cpu().numpy()
         return out
+
+    def law_directions(self, images: np.ndarray | None, goals: np.ndarray,
+                       inputs: StageInputs) -> tuple[np.ndarray, np.ndarray]:
+        """The robots whose turn is a law's deadbeat turn, and where that law wants them to
+        move, in the frame: ``(rows (N,) bool, directions (R, 3))``.
+
+        Greedy's direction toward the proxy where the way is clear; for a classical
+        controller, its law's toward the sub-goal where it is blocked. The learned correction's
+        rows (and every row of the SI's plain actor) are not among them. In flow the controller
+        steers these rows by the crab angle (:func:`~planner.local.steering.crab_heading`);
+        without flow that is the turn of :meth:`actions`.
+        """
+        goals = np.asarray(goals, dtype=np.float64).reshape(-1, 6)
+        if self.law == "none":
+            return np.zeros(len(goals), dtype=bool), np.zeros((0, 3))
+        if self.actor is not None:
+            rows = ~inputs.blocked
+            return rows, goals[rows, :3]
+        out = goals[:, :3].copy()
+        b = inputs.blocked
+        if b.any():
+            out[b] = base_directions(self.law, None if images is None else images[b],
+                                     inputs.subgoals[b], self.push)
+        return np.ones(len(goals), dtype=bool), out
 
     def total(self, net: torch.nn.Module, images: torch.Tensor,
               inputs: tuple[torch.Tensor, ...], pre: torch.Tensor | None = None

@@ -63,7 +63,7 @@ from planner.geometry.rbc import HALF_THICKNESS_PER_SCALE, Cells
 from planner.geometry.world import World
 from planner.sim.cell_kernels import (REENTRY_ENDS, REENTRY_NONE, REENTRY_Z, VORTICITY_STEP,
                                       advance_cells, vorticity_points, wall_depth_points_kernel)
-from planner.sim.flow import flow_grid, flow_params
+from planner.sim.flow import flow_grid, flow_params, scaled_flow
 from planner.sim.network_flow import centreline_speeds
 
 __all__ = ["PARALLEL_MIN_CELLS", "VORTICITY_STEP", "CellMotion", "CellStepArgs", "MotionCounts",
@@ -285,10 +285,11 @@ class CellMotion:
                           a.rot, waits, reentries)
         return MotionCounts(waits, reentries)
 
-    def step_args(self, dt: float, substeps: int, rng: np.random.Generator) -> "CellStepArgs":
+    def step_args(self, dt: float, substeps: int, rng: np.random.Generator,
+                  flow_scale: float = 1.0) -> "CellStepArgs":
         """Everything the compiled cell substep (:func:`~planner.sim.cell_kernels.cell_substep`)
         reads for ``substeps`` substeps of ``dt`` (τ), the noise drawn from ``rng`` as
-        :meth:`step` draws it."""
+        :meth:`step` draws it; the flow's speeds times ``flow_scale`` (a pulse's moment)."""
         m = len(self)
         st = math.sqrt(2.0 * self.motion.d_t * dt)
         sr = math.sqrt(2.0 * self.motion.d_r * dt)
@@ -298,7 +299,8 @@ class CellMotion:
         else:
             noise = np.zeros((0, 0, 0))
         e = self._ends
-        return CellStepArgs(self._vessel, self._fp, self.motion.kind == MotionKind.FLOW,
+        return CellStepArgs(self._vessel, scaled_flow(self._fp, flow_scale),
+                            self.motion.kind == MotionKind.FLOW,
                             self.reentry, self._clearance, noise, 0, 3 if st > 0 else 0,
                             float(dt), st, sr, e.p, e.n, e.r, e.entry_p, e.entry_n,
                             e.entry_ratio, e.rot)
@@ -310,6 +312,8 @@ class CellMotion:
         """
         speed = max_flow_speed(self.flow, self.world.vessel) if self.motion.kind == \
             MotionKind.FLOW else 0.0
+        if self.flow.pulsatile is not None:  # the pulse's peak
+            speed *= 1.0 + self.flow.pulsatile.amplitude
         return speed * time_tau + sigmas * math.sqrt(2.0 * self.motion.d_t * time_tau)
 
     def cells_at(self, centers: np.ndarray, axes: np.ndarray) -> Cells:

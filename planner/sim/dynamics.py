@@ -15,6 +15,8 @@ substeps`` per control step, the action ``(w1, w2) ∈ [-1, 1]²`` held througho
 - Collisions (SI 3.2): a substep that would put the centre where it is not feasible (closer
   than 1 a to the wall, an end or any cell) leaves r where it was and counts one collision;
   p still turns.
+- A pulsatile flow (``flow.pulsatile``) is held through each control step at the pulse's mean
+  over that step (:meth:`Simulator.flow_factor`), for the robots and the moving cells alike.
 - Among moving cells (:mod:`planner.sim.moving_cells`, ``Simulator(..., cells=)``) the cells
   take their substeps with the robots, and a cell that sweeps over a robot carries it (a push)
   or waits, so the robot centre stays feasible after every substep.
@@ -34,7 +36,7 @@ from numba import njit, prange
 from planner.config import FlowSpec, RobotSpec
 from planner.geometry.kernels import PARALLEL_MIN_ROBOTS, feasible_inline, threads_for
 from planner.geometry.world import World
-from planner.sim.flow import flow_at, flow_params, flow_points
+from planner.sim.flow import flow_at, flow_params, flow_points, scaled_flow
 from planner.sim.frame import frame_scalar
 
 RandomSource = Union[np.random.Generator, Sequence[np.random.Generator]]
@@ -200,10 +202,18 @@ class Simulator:
         self._st = math.sqrt(2.0 * robot.d_t * self.dt)
         self._sr = math.sqrt(2.0 * robot.d_r * self.dt)
 
-    def flow_velocity(self, points: np.ndarray) -> np.ndarray:
-        """u(r) at points (N, 3), a/τ."""
+    def flow_velocity(self, points: np.ndarray, time: float | None = None) -> np.ndarray:
+        """u(r) at points (N, 3), a/τ: the steady flow, or with ``time`` (τ) a pulsatile flow
+        as the control step from ``time`` flies it (:meth:`flow_factor`)."""
         pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
-        return flow_points(self._fp, self.world.kernel_args(), pts)
+        fp = self._fp if time is None else scaled_flow(self._fp, self.flow_factor(time))
+        return flow_points(fp, self.world.kernel_args(), pts)
+
+    def flow_factor(self, time: float) -> float:
+        """The pulse's scale of the flow over the control step that starts at ``time`` (τ):
+        the mean of ``1 + A sin(2π t / T)`` over it (1 for a steady flow). Held through the
+        step's substeps, so a uniform flow's displacement over the step is exact."""
+        return self.flow.factor(time, self.robot.control_dt)
 
     def draw_noise(self, n_robots: int, rng: RandomSource) -> tuple[np.ndarray, np.ndarray]:
         """Standard normals (ξ, η), each (N, substeps, 3), for one control step.
@@ -272,10 +282,11 @@ class Simulator:
 
     def _run_among_cells(self, turns: np.ndarray, state: RobotState, rng: RandomSource):
         xi, eta = self.draw_noise(len(state), rng)
+        factor = self.flow_factor(state.time)
         counts = self.cells.advance(
-            self._fp, state.positions, state.orientations, turns, np.ascontiguousarray(xi),
-            np.ascontiguousarray(eta), self.robot.v_sp, self.robot.w_max, self.dt, self._st,
-            self._sr)
+            scaled_flow(self._fp, factor), state.positions, state.orientations, turns,
+            np.ascontiguousarray(xi), np.ascontiguousarray(eta), self.robot.v_sp,
+            self.robot.w_max, self.dt, self._st, self._sr, flow_scale=factor)
         self.world = self.cells.world
         state.collisions += counts.collisions
         state.pushes += counts.pushes
@@ -289,7 +300,8 @@ class Simulator:
         hits = np.zeros(n, dtype=np.int64)
         with threads_for(n, PARALLEL_MIN_ROBOTS):
             kernel(
-                self.world.kernel_args(), self._fp, state.positions, state.orientations,
+                self.world.kernel_args(), scaled_flow(self._fp, self.flow_factor(state.time)),
+                state.positions, state.orientations,
                 np.ascontiguousarray(steer), np.ascontiguousarray(xi), np.ascontiguousarray(eta),
                 self.robot.v_sp, self.robot.w_max, self.dt, self._st, self._sr, hits,
             )

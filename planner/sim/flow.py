@@ -7,6 +7,8 @@
   a network, the Hagen–Poiseuille flow of its segment graph (:mod:`planner.sim.network_flow`);
   in a volume, that of its centreline graph, sampled on a grid (:mod:`planner.sim.volume_flow`);
   a mesh has no axis, so the scene reader refuses Poiseuille flow there.
+- ``pulsatile`` (any kind): the speeds times ``1 + A sin(2π t / T)``, quasi-steady
+  (:func:`scaled_flow`); each control step flies the pulse's mean over that step.
 
 Speeds are in a/τ.
 """
@@ -91,6 +93,16 @@ def flow_params(spec: FlowSpec, vessel):
                           grid_inv_h=float(1.0 / grid.spacing),
                           grid_dims=np.asarray(grid.values.shape[:3], dtype=np.int64),
                           grid_values=np.ascontiguousarray(grid.values, dtype=np.float32))
+
+
+def scaled_flow(fp, factor: float):
+    """``fp`` (a :class:`FlowParams` or :class:`GridFlowParams`) with every speed times
+    ``factor``: a pulsatile flow at one moment (quasi-steady, the profile unchanged). The same
+    numba type, so nothing compiles again."""
+    if factor == 1.0:
+        return fp
+    f = float(factor)
+    return fp._replace(ux=fp.ux * f, uy=fp.uy * f, uz=fp.uz * f, max_speed=fp.max_speed * f)
 
 
 def poiseuille_at(max_speed, vessel, x, y, z):

@@ -298,11 +298,12 @@ class MovingCells:
         return self.motion.cells_at(self.centers, self.axes)
 
     def advance(self, fp, pos, ori, turns, xi, eta, v_sp: float, w_max: float, dt: float,
-                st: float, sr: float) -> MovingCounts:
+                st: float, sr: float, flow_scale: float = 1.0) -> MovingCounts:
         """One control step of the robots (pos, ori (N, 3), in place; world-frame ``turns``
-        (N, 3); noise ξ, η (N, substeps, 3)) among the cells, which advance too."""
+        (N, 3); noise ξ, η (N, substeps, 3)) among the cells, which advance too. ``fp`` is the
+        flow the robots feel this step; the cells feel theirs times ``flow_scale`` (a pulse)."""
         n_rob, n_sub = xi.shape[0], xi.shape[1]
-        a: CellStepArgs = self.motion.step_args(dt, n_sub, self.rng)
+        a: CellStepArgs = self.motion.step_args(dt, n_sub, self.rng, flow_scale)
         grid = self.world.grid
         live = kernels.world_arrays(
             self.motion.world.vessel.kernel_params(), centers=self.centers, axes=self.axes,

@@ -93,8 +93,10 @@ def run_survey(world, scene, controller: str = "greedy", policy=None, seed: int 
 
     with stage("coverage", "measuring coverage"):
         rec = flight.record.arrays()
-        flow = (flight.sim.flow_velocity(rec["position"]) if scene.flow.kind != FlowKind.NONE
-                else None)
+        flow = None
+        if scene.flow.kind != FlowKind.NONE:  # a pulsing flow as each step flew it
+            flow = flight.sim.flow_velocity(rec["position"]) * np.asarray(
+                scene.flow.factor(rec["t"], scene.robot.control_dt)).reshape(-1, 1)
         directions = frame_directions(rec["orientation"], flow, scene.robot.v_sp)
         seen, new = sensor_coverage(lat, rec["position"], directions, cfg.reach)
 
