@@ -150,6 +150,13 @@ class LoopConfig:
         one_of("local_detour", LOCAL_DETOURS, optional=True)
         one_of("flow_knowledge", FLOW_KNOWLEDGE)
 
+    def replan_due(self, waypoints: ProxyWaypoints, step: int, every: int) -> bool:
+        """Whether to re-plan now, at control step (or frame) ``step``: periodically every
+        ``every`` steps (0: never), or because the robot stalled or strayed from the guide."""
+        return ((every > 0 and step % every == 0)
+                or waypoints.stalled(self.stall_steps, self.stall_advance)
+                or waypoints.strayed(self.stray_distance))
+
     def replan_period(self, moving: bool) -> int:
         """Control steps between periodic re-plans (0: none)."""
         if self.replan_every is not None:
@@ -473,10 +480,7 @@ class Flight:
             replanned = False
             if not inside or hold:
                 self.proxy = waypoints.update(self.believed)
-                periodic = every > 0 and self.steps % every == 0
-                if arrived is None and (periodic
-                                        or waypoints.stalled(loop.stall_steps, loop.stall_advance)
-                                        or waypoints.strayed(loop.stray_distance)):
+                if arrived is None and loop.replan_due(waypoints, self.steps, every):
                     try:
                         waypoints.replace_path(replan(self.believed.copy()))
                         self.proxy = waypoints.update(self.believed)

@@ -45,7 +45,7 @@ def serve(
     planned once at start (seconds on big vessels; a status line on a terminal says so).
     """
     from planner.errors import PlanningError
-    from planner.live import FrameError, Navigator
+    from planner.live import Navigator
     from planner.local.controllers import CONTROLLERS
 
     check_choice(controller, CONTROLLERS, "--controller")
@@ -83,7 +83,7 @@ def serve(
         except UnicodeDecodeError:
             answer = {"error": "not UTF-8 text: expected a JSON frame"}
         else:
-            answer = _answer(nav, line, FrameError)
+            answer = _answer(nav, line)
         try:
             text = json.dumps(answer, allow_nan=False)
         except ValueError:
@@ -92,8 +92,10 @@ def serve(
         sys.stdout.flush()
 
 
-def _answer(nav, line: str, frame_error) -> dict:
+def _answer(nav, line: str) -> dict:
     """The answer to one input line: the navigator's, or ``{"error": ...}``."""
+    from planner.live import FrameError
+
     text = line.strip()
     if not text:
         return {"error": "empty line: expected a JSON frame"}
@@ -103,7 +105,7 @@ def _answer(nav, line: str, frame_error) -> dict:
         return {"error": f"not JSON: {exc}"[:300]}
     try:
         return nav.step(data)
-    except frame_error as exc:
+    except FrameError as exc:
         return {"error": str(exc)[:300]}
     except (ValueError, OverflowError, TypeError) as exc:
         return {"error": f"frame: {exc}"[:300]}

@@ -350,11 +350,12 @@ SUITES: dict[str, Suite] = {
 
 
 def group_of(case: Case) -> str:
-    """The reported group: free suites report per flow/ratio value, vessels per config."""
+    """The reported group: free-8 and occluded as one; other free-space configurations per
+    flow, ratio or condition (the target's signs that end their names dropped); vessels per
+    configuration."""
     if case.suite in ("free-8", "occluded"):
         return case.suite
-    if case.suite in ("free-flow", "free-ratio") or (
-            case.suite == "estimated-flow" and case.scene.vessel.kind == "free"):
+    if case.scene.vessel.kind == "free":
         return f"{case.suite}/{case.config.rstrip('+-')}"
     return case.name
 

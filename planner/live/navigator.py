@@ -78,7 +78,7 @@ class Navigator:
         self.ctrl = make_controller(controller, self.sim, policy, self.loop.local_detour)
         self.estimator = Estimator(scene.robot.v_sp, FLOW_WINDOW * scene.robot.control_dt)
         self.target = np.asarray(scene.target if target is None else target, dtype=float)
-        self._planner = GlobalPlanner.build(self._map(self.world), self.loop.spacing,
+        self._planner = GlobalPlanner.build(self.loop.known_world(self.world), self.loop.spacing,
                                             endpoints=(scene.start, self.target))
         self._vessel_planner: Optional[GlobalPlanner] = None
         self._replanner: Optional[Replanner] = None
@@ -88,10 +88,6 @@ class Navigator:
         self._last: Optional[Frame] = None
         self.frames = 0
         self.replans = 0
-
-    def _map(self, world: World) -> World:
-        """What the global layer knows of ``world``."""
-        return self.loop.known_world(world)
 
     # --- the known world --------------------------------------------------------------------
 
@@ -127,7 +123,7 @@ class Navigator:
     def _path(self, position: np.ndarray, world: World, plan, replanner) -> np.ndarray:
         """A guide from ``position`` with this plan or re-planner."""
         if replanner is not None:
-            known = self._map(world)
+            known = self.loop.known_world(world)
             return replanner.replan(position, cells=known.cells, world=known)
         return plan.replan(position)
 
@@ -222,17 +218,15 @@ class Navigator:
                 raise FrameError(f"position: {exc}") from None
         replanned = path is not None
         if path is not None:
-            self._waypoints = self.loop.proxies(self._map(self.world), path)
+            self._waypoints = self.loop.proxies(self.loop.known_world(self.world), path)
             self.replans += 1
         wp = self._waypoints
         position = f.position
         proxy = wp.update(position)
-        every = self.loop.replan_every or 0
-        periodic = every > 0 and self.frames > 0 and self.frames % every == 0
         reached = float(np.linalg.norm(position - self.target)) <= self.loop.success_radius
-        if not replanned and not reached and (
-                periodic or wp.stalled(self.loop.stall_steps, self.loop.stall_advance)
-                or wp.strayed(self.loop.stray_distance)):
+        # (The first frame always plans, so frame 0 never asks for a periodic re-plan.)
+        if not replanned and not reached and self.loop.replan_due(
+                wp, self.frames, self.loop.replan_every or 0):
             try:  # a position the lattice cannot place keeps the old guide
                 wp.replace_path(self._path(position, self.world, self._plan, self._replanner))
                 proxy = wp.update(position)

@@ -131,12 +131,13 @@ class LocalController:
         # A law's turn steers p by the crab angle: the heading whose motion v_sp p + u points
         # where the law wants to go. In still fluid that is the stages' own turn, kept as it
         # is so that runs without flow fly exactly as before.
-        rows, local = self.stages.law_directions(images, goals, inputs)
         in_flow = np.any(u != 0, axis=1)
+        if not in_flow.any():
+            return t
+        rows, local = self.stages.law_directions(images, goals, inputs)
         if (rows & in_flow).any():
-            keep = in_flow[rows]
+            local = local[in_flow[rows]]
             rows = rows & in_flow
-            local = local[keep]
             moving = local[:, :1] * p_f[rows] + local[:, 1:2] * e1[rows] + local[:, 2:] * e2[rows]
             heading = crab_heading(moving, u[rows], self.robot.v_sp)
             t[rows] = turn_to_heading(p[rows], heading,
