@@ -9,7 +9,10 @@
     target the scene's defaults) as a subprocess, process start to exit: wall time and peak
     RSS (``ru_maxrss`` of that child, from ``os.wait4``), with the default ``grid`` backend
     and with ``--backend scipy`` (the CSR graph searched by csgraph, the path before this
-    issue), alternating in the same run. Goal: grid ≤ 2 s.
+    issue), alternating in the same run. Goal: grid ≤ 1.5 s (issue 24; ≤ 2 s in issue 13).
+    The warm-up compiles the project's modules to bytecode first, as installing a package
+    does: this machine sets PYTHONDONTWRITEBYTECODE, under which a checkout installed in place
+    would compile its ~70 modules from source in every run (~0.1 s).
 (tree) The same command on ``vessel: {kind: tree, generations: 7, root_radius: 40,
     root_length: 250}`` (~8.6 M feasible nodes, a 1 G-point bounding box), grid and then
     scipy. Goal: grid ≤ 20 s and ≤ 2 GB. Where the tree kind does not exist, a straight
@@ -118,12 +121,22 @@ def compare(scene: str, repeats: int, backends=("grid", "scipy")) -> dict:
     return rows
 
 
+def warm_bytecode() -> None:
+    """Write the bytecode of the project's modules (``__pycache__``, ignored by git), as
+    ``pip install`` does for an installed package; stale files are simply not used."""
+    import compileall
+
+    for folder in ("planner", "cli"):
+        compileall.compile_dir(str(ROOT / folder), quiet=1)
+
+
 def part_fig4i(repeats: int) -> dict:
     print(f"== Fig. 4I vessel (data/curved.yaml), end to end; load {load()} ==")
     scene = str(ROOT / "data" / "curved.yaml")
+    warm_bytecode()
     run_cli(scene, "grid")  # numba's cache, the page cache: warm before measuring
     rows = compare(scene, repeats)
-    print(f"  goal: grid <= 2 s end to end; load {load()}")
+    print(f"  goal: grid <= 1.5 s end to end; load {load()}")
     return rows
 
 

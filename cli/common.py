@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import atexit
 import functools
+import gc
 import json
 import math
 import os
@@ -65,6 +67,11 @@ GLOBAL_MAP_OPTION = typer.Option("cells", "--global-map", help="What the global 
                                  "vessel (plan on the vessel alone, as if the cells were never "
                                  "imaged; the robot still collides with them and meets them "
                                  "only through its sensor).")
+GLOBAL_MODE_OPTION = typer.Option("auto", "--global-mode", help="How much lattice the global "
+                                  "layer builds (docs/method.md §6): auto (the whole vessel's, "
+                                  "or for a network or tree at scale a corridor along the "
+                                  "route over its segment graph, cells made only there), full, "
+                                  "or corridor (also on a small network: to compare the two).")
 REPLAN_EVERY_OPTION = typer.Option(None, "--replan-every", help="Also re-plan from the robot's "
                                    "position every N control steps (0: only when it stalls or "
                                    "strays). Default: 10 when the cells move (rbc.motion) and "
@@ -232,6 +239,24 @@ def _jsonable(value: Any) -> Any:
     return value
 
 
+_exit_state = {"frozen_at_exit": False}
+
+
+def freeze_at_exit() -> None:
+    """Spare the process the collection of its cyclic garbage when it exits.
+
+    Tearing numba down costs a command 0.2–0.4 s at exit (its compiled functions, typing
+    contexts and LLVM objects hang in reference cycles, which the interpreter's last
+    collections walk and free one by one), against ~1.5 s for a whole ``shortest-path``; the
+    operating system reclaims the memory anyway. ``gc.freeze`` in an exit handler leaves the
+    other handlers, file flushing and plain reference counting as they were: only objects in
+    reference cycles are left to the operating system.
+    """
+    if not _exit_state["frozen_at_exit"]:
+        _exit_state["frozen_at_exit"] = True
+        atexit.register(gc.freeze)
+
+
 def command(fn: Callable) -> Callable:
     """Wrap a command: user errors → one line on stderr and exit 2; no tracebacks."""
 
@@ -239,6 +264,7 @@ def command(fn: Callable) -> Callable:
     def wrapper(*args, **kwargs):
         from microbot.quiet import announce_compiles
 
+        freeze_at_exit()
         announce_compiles(lambda line: err.print(line, style="dim"))
         try:
             return fn(*args, **kwargs)
@@ -263,17 +289,37 @@ def command(fn: Callable) -> Callable:
     return wrapper
 
 
+class _NoProgress:
+    """What :func:`progress` gives where no bar is shown: the calls of a rich ``Progress``
+    that the commands make, doing nothing (rich.progress alone takes ~15 ms to import)."""
+
+    def __enter__(self) -> "_NoProgress":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+    def add_task(self, *args, **kwargs) -> int:
+        return 0
+
+    def update(self, *args, **kwargs) -> None:
+        return None
+
+    def advance(self, *args, **kwargs) -> None:
+        return None
+
+
 def progress(as_json: bool = False, transient: bool = True):
     """A rich progress bar on stderr, shown only when stderr is a terminal and the command
     does not print JSON (a script that reads stdout should see no bar on its stderr either)."""
+    if as_json or not err.is_terminal:
+        return _NoProgress()
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
                                TimeElapsedColumn, TimeRemainingColumn)
 
-    disable = as_json or not err.is_terminal
     return Progress(
         TextColumn("{task.description}", style="bold", markup=False), BarColumn(), MofNCompleteColumn(),
         TimeElapsedColumn(), TimeRemainingColumn(), console=err, transient=transient,
-        disable=disable,
     )
 
 

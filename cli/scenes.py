@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
+from typing import NamedTuple, Optional
+
+import numpy as np
 
 from planner.config import SceneSpec, load_scene
+from planner.geometry.blocks import AT_SCALE_VOLUME, at_scale
 from planner.geometry.world import World
 
 
@@ -16,7 +19,32 @@ def scene_with_overrides(
 ) -> SceneSpec:
     # Given to the reader, not replaced afterwards: a vessel without default endpoints (a
     # closed mesh) loads when both are on the command line.
-    return load_scene(vessel, start=start, target=target)
+    spec = load_scene(vessel, start=start, target=target)
+    layout = (spec.start, spec.target)
+    if start is not None or target is not None:
+        from planner.errors import SceneError
+
+        try:  # the file's own endpoints (given there, or its defaults)
+            plain = load_scene(vessel)
+            layout = (plain.start, plain.target)
+        except SceneError:  # a closed mesh: only the command line gives endpoints
+            pass
+    _LAYOUT[id(spec)] = (spec, layout)
+    return spec
+
+
+#: The endpoints the cells keep clear, per scene loaded by this process: the scene file's own
+#: start and target (given there, or default), not --start/--target, so that every command
+#: of one scene meets the same cells (and a --target put in a cell is refused as such).
+_LAYOUT: dict = {}
+
+
+def layout_endpoints(spec: SceneSpec) -> np.ndarray:
+    """The points (2, 3) the cells of ``spec`` keep clear, a."""
+    entry = _LAYOUT.get(id(spec))
+    start, target = entry[1] if entry is not None and entry[0] is spec else (spec.start,
+                                                                            spec.target)
+    return np.array([start, target], dtype=float)
 
 
 def refuse_moving_cells(spec: SceneSpec, command: str) -> None:
@@ -31,15 +59,155 @@ def refuse_moving_cells(spec: SceneSpec, command: str) -> None:
              f"`simulate`, which move the cells with the robot")
 
 
-def build_world(spec: SceneSpec, as_json: bool = False) -> World:
-    """Place the cells (with a progress bar on long placements) and index them."""
-    from microbot.common import progress
+def build_world(spec: SceneSpec, as_json: bool = False, vessel=None) -> World:
+    """Place the cells, keeping the scene's start and target clear (with a progress bar on
+    long placements), and index them; ``vessel`` is the scene's, if the caller built it. A
+    vessel at scale is refused here: its cells are made along a route
+    (:func:`build_for_route`) or in a box (``scene --box``)."""
+    from microbot.common import fail, progress
+    from planner.geometry.placement import place_cells
+    from planner.geometry.vessel import Vessel
 
-    if spec.rbc.volume_fraction <= 0 or spec.vessel.kind == "free":
-        return World.from_scene(spec)
+    vessel = Vessel(spec.vessel) if vessel is None else vessel
+    if spec.rbc.volume_fraction <= 0 or vessel.is_free or spec.rbc.cells is not None:
+        return World.build(vessel, place_cells(vessel, spec.rbc))
+    if at_scale(vessel, spec.rbc):
+        fail(f"this vessel is at scale (a lumen of {vessel.volume:.3g} a³, more than "
+             f"{AT_SCALE_VOLUME:.0e}): its cells are made only where a route needs them; use "
+             "`microbot plan` or `shortest-path`, or `scene --box` to list a region's cells")
+    clear = layout_endpoints(spec)
     with progress(as_json) as bar:
         task = bar.add_task("placing cells", total=100)
-        world = World.from_scene(
-            spec, progress=lambda f: bar.update(task, completed=round(100 * f))
-        )
-    return world
+        cells = place_cells(vessel, spec.rbc, keep_clear=clear,
+                            progress=lambda f: bar.update(task, completed=round(100 * f)))
+    return World.build(vessel, cells)
+
+
+class RouteSetup(NamedTuple):
+    """What one route's global layer needs: ``mode`` (full, corridor or window), the world
+    (None in window mode: each window makes its own), the corridor (corridor mode) and the
+    route polyline (window mode)."""
+
+    mode: str
+    world: Optional[World]
+    corridor: object = None
+    route: object = None
+
+
+def build_for_route(spec: SceneSpec, as_json: bool = False, mode: str = "auto") -> RouteSetup:
+    """Set up the global layer for a flight or a shortest path from ``spec.start`` to
+    ``spec.target`` (docs/method.md §6).
+
+    ``mode`` is ``--global-mode``: ``auto`` chooses by the library's rule
+    (:func:`planner.global_planner.windows.choose_mode`); ``full``, ``corridor`` and
+    ``window`` force one, so the modes can be compared on a vessel that fits whole (a forced
+    corridor keeps the whole vessel's cells; a window always makes its cells per block).
+    Moving cells are refused at scale.
+    """
+    from microbot.common import fail, progress
+    from planner.geometry.vessel import Vessel
+    from planner.global_planner.corridor import (Corridor, corridor_boxes, network_route,
+                                                 prepare_corridor)
+    from planner.global_planner.windows import axis_route, choose_mode, network_polyline
+
+    if mode not in ("auto", "full", "corridor", "window"):
+        fail(f"--global-mode: expected auto, full, corridor or window (got {mode!r})")
+    vessel = Vessel(spec.vessel)
+    start = np.asarray(spec.start, dtype=float)
+    target = np.asarray(spec.target, dtype=float)
+    if mode in ("corridor", "window") and not (vessel.is_network or
+                                               (mode == "window" and vessel.has_axis)):
+        kinds = "a network or tree" if mode == "corridor" else "a network, tree or single"
+        fail(f"--global-mode {mode}: needs {kinds} vessel (a route over its graph or axis); "
+             f"this one is {spec.vessel.kind}")
+    chosen, route = choose_mode(vessel, spec.rbc, start, target)
+    if mode == "full" or (mode == "auto" and chosen == "full"):
+        return RouteSetup("full", build_world(spec, as_json, vessel))
+    if spec.rbc.motion.kind != "static" and (chosen != "full" or mode == "window"):
+        fail("rbc.motion.kind: moving cells are simulated only on a vessel's whole lattice "
+             f"(vessels up to {AT_SCALE_VOLUME:.0e} a³ of lumen, this one has "
+             f"{vessel.volume:.3g}; and not with --global-mode window); use kind: static here")
+    if mode == "window" or (mode == "auto" and chosen == "window"):
+        if chosen != "window":
+            route = (axis_route(vessel, start, target) if vessel.has_axis else
+                     network_polyline(vessel, network_route(vessel, start, target).edges,
+                                      start, target))
+        return RouteSetup("window", None, route=route)
+    if chosen == "full":  # a corridor asked for on a vessel that fits whole
+        world = build_world(spec, as_json, vessel)
+        route = network_route(vessel, start, target)
+        return RouteSetup("corridor", world, Corridor(world, route,
+                                                      corridor_boxes(vessel, route), None))
+    if chosen == "window":
+        route = network_route(vessel, start, target)
+    with progress(as_json) as bar:
+        tasks: dict = {}
+
+        def report(stage: str, fraction: float) -> None:
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(stage, total=100)
+            bar.update(tasks[stage], completed=round(100 * fraction))
+
+        corridor = prepare_corridor(vessel, spec.rbc, start, target, progress=report,
+                                    route=route, keep_clear=layout_endpoints(spec))
+    return RouteSetup("corridor", corridor.world, corridor)
+
+
+def route_planner(world: World, corridor, spacing: float, endpoints, backend: str = "grid"):
+    """The global planner for one route: the corridor's lattice at scale, else the whole
+    vessel's (``GlobalPlanner.build``)."""
+    from planner.global_planner.corridor import corridor_planner
+    from planner.global_planner.planner import GlobalPlanner
+
+    if corridor is None:
+        return GlobalPlanner.build(world, spacing, endpoints=endpoints, backend=backend)
+    return corridor_planner(corridor, world, spacing, backend=backend)
+
+
+def global_summary(mode: str, nodes: int, windows: int = 1) -> dict:
+    """``{"mode", "nodes", "windows"}`` of ``plan --json`` and ``shortest-path --json``: the
+    global layer's mode (docs/method.md §6), the lattice nodes it built (the largest window's
+    in window mode), and the lattices (windows) it took."""
+    return {"mode": mode, "nodes": int(nodes), "windows": int(windows)}
+
+
+def scale_of(spec: SceneSpec):
+    """The scene's vessel when it is at scale (cells made per block), else None."""
+    if spec.rbc.volume_fraction <= 0 or spec.vessel.kind == "free" or spec.rbc.cells is not None:
+        return None
+    from planner.geometry.vessel import Vessel
+
+    vessel = Vessel(spec.vessel)
+    return vessel if at_scale(vessel, spec.rbc) else None
+
+
+def at_scale_summary(spec: SceneSpec, vessel, box, as_json: bool) -> dict:
+    """``scene``'s facts for a vessel at scale: the expected count and fraction, or with
+    ``box`` (6 floats, a) the cells of the blocks the box meets whose centres lie in it —
+    made exactly as a flight there makes them (start and target kept clear)."""
+    from microbot.common import progress
+    from planner.geometry.blocks import blocks_meeting, cells_in_blocks
+    from planner.geometry.rbc import Cells, cell_volume
+
+    out = {"vessel_volume": vessel.volume, "vessel": spec.vessel.as_yaml(),
+           "start": list(spec.start), "target": list(spec.target)}
+    if box is None:
+        lo_s, hi_s = spec.rbc.scale
+        mean = float(cell_volume(np.linspace(lo_s, hi_s, 101)).mean())
+        return {**out, "volume_fraction": spec.rbc.volume_fraction,
+                "rbc_count": int(round(spec.rbc.volume_fraction * vessel.volume / mean)),
+                "rbcs": [], "listed": False,
+                "note": "a vessel at scale makes its cells block by block where they are "
+                        "needed; the count is the expected one; list a region's cells with "
+                        "--box X0,Y0,Z0,X1,Y1,Z1"}
+    lo, hi = np.asarray(box[:3]), np.asarray(box[3:])
+    with progress(as_json) as bar:
+        task = bar.add_task("placing cells (per block)", total=100)
+        made = cells_in_blocks(vessel, spec.rbc, blocks_meeting(np.stack([lo, hi])[None]),
+                               keep_clear=layout_endpoints(spec),
+                               progress=lambda f: bar.update(task, completed=round(100 * f)))
+    cells = made.cells
+    inside = np.all((cells.centers >= lo) & (cells.centers <= hi), axis=1)
+    cells = Cells(cells.centers[inside], cells.axes[inside], cells.scales[inside])
+    return {**out, "volume_fraction": made.volume_fraction, "rbc_count": len(cells),
+            "rbcs": cells.as_records(), "box": list(box), "blocks": int(len(made.blocks))}

@@ -12,7 +12,7 @@ README's layout section states (bottom to top)::
     3  planner.sim
     4  planner.global_planner | planner.local      (never import each other)
     5  planner.hierarchy
-    6  planner.survey | planner.train | planner.live   (never import each other)
+    6  planner.survey | planner.train | planner.live | planner.horizon   (never import each other)
     7  planner.evaluation
     8  planner.io
     9  microbot (the Typer app)
@@ -48,6 +48,7 @@ LAYER_OF_PACKAGE = {
     "survey": 6,
     "train": 6,
     "live": 6,
+    "horizon": 6,
     "evaluation": 7,
     "io": 8,
 }

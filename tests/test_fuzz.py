@@ -339,3 +339,86 @@ def test_simulate_among_moving_cells_succeeds_or_exits_2(tmp_path_factory, data,
         out = json.loads(res.stdout)
         assert out["pushes"] == sum(r["pushes"] for r in out["final"])
         assert all(np.isfinite(r["position"]).all() for r in out["final"])
+
+
+box_text = mostly(
+    st.tuples(st.lists(st.floats(-40, 40), min_size=3, max_size=3),
+              st.lists(st.floats(1, 80), min_size=3, max_size=3)).map(
+        lambda v: ",".join(str(x) for x in v[0] + [a + b for a, b in zip(v[0], v[1])])),
+    st.text(alphabet="0123456789,.-eanif ", max_size=20))
+
+
+@settings(max_examples=int(os.environ.get("FUZZ_CLI_EXAMPLES", "40")))
+@given(small_scene, box_text, st.booleans())
+def test_scene_box_lists_the_cells_in_the_box_or_exits_2(tmp_path_factory, data, box, blocks):
+    """`scene --box` on any small scene, with the whole-vessel placement or (``blocks``) the
+    at-scale block placement, the threshold lowered so these vessels count as organs."""
+    from unittest import mock
+
+    import planner.geometry.blocks as placement_blocks
+
+    folder = tmp_path_factory.mktemp("fuzz")
+    write_cell_files(folder)
+    path = folder / "scene.yaml"
+    path.write_text(yaml.safe_dump(data))
+    args = ["scene", "--vessel", str(path), "--box", box, "--json"]
+    with mock.patch.object(placement_blocks, "AT_SCALE_VOLUME", 1e3 if blocks else 1e12):
+        res = runner.invoke(app, args)
+    assert res.exit_code in (0, 2), (args, data, res.output, res.exception)
+    event(f"scene --box {data['vessel']['kind']} ({'blocks' if blocks else 'whole'}): "
+          f"exit {res.exit_code}")
+    assert "Traceback" not in res.stderr
+    if res.exit_code == 2:
+        assert res.stdout == "" and len(res.stderr.strip().splitlines()) == 1
+        return
+    out = json.loads(res.stdout)
+    lo, hi = np.array(out["box"][:3]), np.array(out["box"][3:])
+    centers = np.array([c["center"] for c in out["rbcs"]]).reshape(-1, 3)
+    assert np.all((centers >= lo) & (centers <= hi)) and out["rbc_count"] == len(centers)
+
+
+valid_organ = st.fixed_dictionaries({
+    "vessel": st.one_of(
+        st.fixed_dictionaries({"kind": st.sampled_from(["straight", "curved"]),
+                               "radius": st.floats(12, 30), "length": st.floats(60, 160)}),
+        st.fixed_dictionaries({"kind": st.just("tree"), "generations": st.integers(0, 3),
+                               "root_radius": st.floats(10, 25),
+                               "root_length": st.floats(60, 150)})),
+    "rbc": st.fixed_dictionaries({"volume_fraction": st.floats(0.02, 0.12),
+                                  "seed": st.integers(0, 1000)}),
+})
+
+
+@settings(max_examples=int(os.environ.get("FUZZ_CLI_EXAMPLES", "40")) // 4 + 5)
+@given(valid_organ, st.tuples(st.floats(-40, 0), st.floats(-40, 0), st.floats(-10, 60)),
+       st.lists(st.floats(10, 90), min_size=3, max_size=3), st.floats(0.1, 0.9))
+def test_block_placement_lists_the_same_cells_for_a_box_and_its_part(tmp_path_factory, data,
+                                                                     corner, size, cut):
+    """Block placement on valid scenes: `scene --box` exits 0, and the cells it lists for a
+    part of a box are exactly the box's cells whose centres lie in the part (the blocks do not
+    depend on which others were made)."""
+    from unittest import mock
+
+    import planner.geometry.blocks as placement_blocks
+
+    if data["vessel"]["kind"] == "curved":  # keep its section radius positive
+        data["vessel"] = {"kind": "curved", "length": data["vessel"]["length"],
+                          "r_avg": data["vessel"]["radius"], "r0": 4, "r1": 6}
+    path = tmp_path_factory.mktemp("fuzz") / "scene.yaml"
+    path.write_text(yaml.safe_dump(data))
+    lo = np.array(corner)
+    hi = lo + np.array(size)
+    mid = lo + cut * (hi - lo)
+
+    def listed(a, b):
+        box = ",".join(f"{v:.6f}" for v in list(a) + list(b))
+        res = runner.invoke(app, ["scene", "--vessel", str(path), "--box", box, "--json"])
+        assert res.exit_code == 0, (data, box, res.output, res.exception)
+        return np.array([c["center"] for c in json.loads(res.stdout)["rbcs"]]).reshape(-1, 3)
+
+    with mock.patch.object(placement_blocks, "AT_SCALE_VOLUME", 1e3):
+        whole = listed(np.round(lo, 6), np.round(hi, 6))
+        part = listed(np.round(lo, 6), np.round(mid, 6))
+    inside = np.all((whole >= np.round(lo, 6)) & (whole <= np.round(mid, 6)), axis=1)
+    event(f"block placement {data['vessel']['kind']}: {len(whole)} cells, {len(part)} in part")
+    assert np.array_equal(np.sort(whole[inside], axis=0), np.sort(part, axis=0))

@@ -5,14 +5,17 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
-from microbot.common import (CONTROLLER_OPTION, FLOW_KNOWLEDGE_OPTION, GLOBAL_MAP_OPTION, JSON_HELP,
-                             LOCAL_DETOUR_OPTION, LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION,
+from microbot.common import (CONTROLLER_OPTION, FLOW_KNOWLEDGE_OPTION, GLOBAL_MAP_OPTION,
+                             GLOBAL_MODE_OPTION, JSON_HELP, LOCAL_DETOUR_OPTION, LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION,
                              PROXY_OPTION, REPLAN_EVERY_OPTION, SEED_OPTION, SPACING_OPTION,
                              VESSEL_HELP, check_flight, check_writable_dir, command, emit, fail,
                              loop_config, out, parse_vector, progress)
-from microbot.scenes import build_world, scene_with_overrides
+from microbot.scenes import (build_for_route, global_summary, layout_endpoints, route_planner,
+                             scene_with_overrides)
+from planner.geometry.world import World
 
 
 @command
@@ -38,6 +41,7 @@ def plan(
     replan_every: Optional[int] = REPLAN_EVERY_OPTION,
     local_detour: Optional[str] = LOCAL_DETOUR_OPTION,
     flow_knowledge: str = FLOW_KNOWLEDGE_OPTION,
+    global_mode: str = GLOBAL_MODE_OPTION,
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Plan a route with the global lattice, then fly it with the local controller.
@@ -67,22 +71,40 @@ def plan(
         from planner.local.policy_io import load_policy
 
         policy = load_policy(model)  # before any slow work: a bad model fails fast
-    world = build_world(spec, as_json)
+    setup = build_for_route(spec, as_json, global_mode)
+    if setup.mode == "window" and out_dir is not None:
+        fail("--out: a run through lattice windows (a vessel at scale, docs/method.md §6) "
+             "writes no files yet; use --json")
+    world = setup.world if setup.world is not None else World.build(spec.vessel)
     reason = world.why_infeasible(spec.target)
     if reason:
         fail(f"target {tuple(spec.target)} is {reason}")
     with progress(as_json) as bar:
         # The lattice and Dijkstra come first (seconds on big vessels), then the flight.
         task = bar.add_task("planning the global path", total=max_steps)
-        result = run_hierarchical(
-            world, spec, controller, policy, seed=seed, loop=loop,
-            on_step=lambda k: bar.update(task, completed=k, description="flying"))
+        flying = dict(on_step=lambda k: bar.update(task, completed=k, description="flying"))
+        if setup.mode == "window":
+            from planner.geometry.vessel import Vessel
+            from planner.horizon.flight import run_windowed
+
+            result, facts = run_windowed(
+                Vessel(spec.vessel), spec, setup.route, controller, policy, seed=seed,
+                loop=loop, keep_clear=layout_endpoints(spec), on_window=lambda k: bar.update(
+                    task, description=f"flying (lattice window {k})"), **flying)
+            where = global_summary("window", facts["nodes"], facts["windows"])
+        else:
+            planner = route_planner(loop.known_world(world), setup.corridor, spacing,
+                                    np.array([spec.start, spec.target], dtype=float))
+            result = run_hierarchical(world, spec, controller, policy, seed=seed, loop=loop,
+                                      planner=planner, **flying)
+            where = global_summary(setup.mode, planner.lattice.nodes)
     # No wall-clock times here: the same scene, seed and options give the same JSON.
     plan_facts = {k: v for k, v in result.plan.summary().items() if not k.endswith("seconds")}
     summary = {**result.summary(), "seed": seed, "scene": str(vessel),
                "vessel_description": spec.vessel.describe(),
                "start": list(spec.start), "target": list(spec.target),
-               "flow_knowledge": loop.flow_knowledge, "plan": plan_facts}
+               "flow_knowledge": loop.flow_knowledge, "plan": plan_facts,
+               "global": where}
     outputs = {}
     if out_dir is not None:
         from planner.io.outputs import write_run_outputs

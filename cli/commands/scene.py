@@ -5,10 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
-from microbot.common import JSON_HELP, VESSEL_HELP, check_writable_file, command, emit, out
-from microbot.scenes import build_world, scene_with_overrides
+from microbot.common import (JSON_HELP, VESSEL_HELP, check_writable_file, command, emit, fail, out,
+                             parse_vector)
+from microbot.scenes import at_scale_summary, build_world, scale_of, scene_with_overrides
+from planner.geometry.rbc import Cells
 
 
 @command
@@ -17,6 +20,11 @@ def scene(
     export: Optional[Path] = typer.Option(
         None, "--export", help="Write the vessel wall and the cells (exact biconcave shape) to "
         "FILE.glb, .stl or .ply. GLB keeps 'vessel' and 'cells' as separate named parts."),
+    box: Optional[str] = typer.Option(
+        None, "--box", help="X0,Y0,Z0,X1,Y1,Z1 in a: list only the cells whose centres lie in "
+        "this box. A vessel at scale (docs/method.md §2) makes its cells block by block, so "
+        "this lists the very cells a robot meets there; without --box such a scene reports "
+        "its expected count and fraction only."),
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Build the scene of a YAML file: place its red blood cells, report them, export meshes.
@@ -32,18 +40,34 @@ def scene(
         raise_format(export)
     check_writable_file(export, "--export")
     spec = scene_with_overrides(vessel)
+    corner = parse_vector(box, "--box", size=6)
+    if corner is not None and not all(a < b for a, b in zip(corner[:3], corner[3:])):
+        fail(f"--box: each of X0,Y0,Z0 must be below X1,Y1,Z1, got {box!r}")
+    result = {"kind": spec.vessel.kind, "vessel_description": spec.vessel.describe()}
+    large = scale_of(spec)
+    if large is not None:
+        if export is not None:
+            fail("--export: a vessel at scale has no whole set of cells to export; use --box "
+                 "with --json to list a region's")
+        result.update(at_scale_summary(spec, large, corner, as_json))
+        emit(result, as_json, _render)
+        return
     world = build_world(spec, as_json)
-    result = {
-        "kind": spec.vessel.kind,
-        "vessel_description": spec.vessel.describe(),
+    cells = world.cells
+    if corner is not None:
+        inside = np.all((cells.centers >= corner[:3]) & (cells.centers <= corner[3:]), axis=1)
+        cells = Cells(cells.centers[inside], cells.axes[inside], cells.scales[inside])
+    result.update({
         "vessel_volume": world.vessel.volume if not world.vessel.is_free else None,
         "volume_fraction": world.volume_fraction,
-        "rbc_count": len(world.cells),
-        "rbcs": world.cells.as_records(),
+        "rbc_count": len(cells),
+        "rbcs": cells.as_records(),
         "vessel": spec.vessel.as_yaml(),
         "start": list(spec.start),
         "target": list(spec.target),
-    }
+    })
+    if corner is not None:
+        result["box"] = list(corner)
     if export is not None:
         export_meshes(world_parts(world), export)
         result["export"] = str(export)
@@ -66,6 +90,10 @@ def _render(r: dict) -> None:
     t.add_row("vessel volume", "unbounded" if r["vessel_volume"] is None
               else f"{r['vessel_volume']:.4g} a³")
     t.add_row("cells", f"{r['rbc_count']}  (volume fraction {100 * r['volume_fraction']:.2f} %)")
+    if "box" in r:
+        t.add_row("box", ", ".join(f"{v:g}" for v in r["box"]))
+    if "note" in r:
+        t.add_row("note", r["note"])
     t.add_row("start → target", f"{tuple(r['start'])} → {tuple(r['target'])}")
     if "export" in r:
         t.add_row("exported", r["export"])

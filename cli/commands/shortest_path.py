@@ -8,10 +8,11 @@ from typing import Optional
 import numpy as np
 import typer
 
-from microbot.common import (EXECUTOR_HELP, JSON_HELP, RAY_ADDRESS_OPTION, VESSEL_HELP,
-                        WORKERS_OPTION, check_executor, check_writable_dir, command, emit, fail,
-                        out, parse_vector, progress)
-from microbot.scenes import build_world, scene_with_overrides
+from microbot.common import (EXECUTOR_HELP, GLOBAL_MODE_OPTION, JSON_HELP, RAY_ADDRESS_OPTION,
+                             VESSEL_HELP, WORKERS_OPTION, check_executor, check_writable_dir,
+                             command, emit, fail, out, parse_vector, progress)
+from microbot.scenes import (build_for_route, build_world, global_summary, route_planner,
+                             scene_with_overrides)
 
 
 @command
@@ -51,6 +52,7 @@ def shortest_path(
                                            "atomically: path.csv (the smoothed path, x,y,z in "
                                            "a) and result.json; with --pairs: pairs.csv and "
                                            "pairs.json."),
+    global_mode: str = GLOBAL_MODE_OPTION,
     as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
 ):
     """Shortest path on the 26-neighbour lattice of docs/method.md §6, then smoothed against the geometry.
@@ -103,8 +105,9 @@ def shortest_path(
         emit(result, as_json, _render_pairs)
         return
 
-    world = build_world(spec, as_json)
     endpoints = np.array([spec.start, spec.target], dtype=float)
+    if benchmark or pairs is not None:
+        world = build_world(spec, as_json)
 
     if benchmark:
         from planner.global_planner.backend_comparison import compare_backends
@@ -116,9 +119,17 @@ def shortest_path(
         emit(result, as_json, _render_benchmark)
         return
 
+    setup = None
+    if pairs is None:  # one route: at scale, the lattice and cells follow it
+        setup = build_for_route(spec, as_json, global_mode)
+        if setup.mode == "window":
+            fail("shortest-path: this route needs lattice windows (a single vessel at scale, "
+                 "docs/method.md §6), which only a flight builds; use `microbot plan`")
+        world = setup.world
     with progress(as_json) as bar:  # seconds on big vessels: say what is happening
         bar.add_task("building the lattice", total=None)
-        planner = GlobalPlanner.build(world, spacing, endpoints=endpoints, backend=backend)
+        planner = route_planner(world, None if setup is None else setup.corridor, spacing,
+                                endpoints, backend)
     if pairs is not None:
         from planner.global_planner.pairs import random_pairs, write_pairs
 
@@ -134,7 +145,8 @@ def shortest_path(
     with progress(as_json) as bar:
         bar.add_task("Dijkstra and smoothing", total=None)
         plan = planner.plan(spec.start, spec.target, guide=False)
-    result = {**plan.summary(), "vessel_description": spec.vessel.describe()}
+    result = {**plan.summary(), "vessel_description": spec.vessel.describe(),
+              "global": global_summary(setup.mode, planner.lattice.nodes)}
 
     def write(folder: Path) -> dict:
         import json

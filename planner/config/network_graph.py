@@ -25,16 +25,12 @@ CLEARANCE = 1.0
 #: Coordinates and radii are kept within ±this many a (sizes beyond overflow nothing, and no
 #: vessel of a microrobot is a metre long).
 MAX_COORDINATE = 1e6
-#: Most edges a network may have (a tree of 10 generations has 2047).
-MAX_EDGES = 20_000
+#: Most edges a network may have (a tree of 16 generations has 131 071).
+MAX_EDGES = 200_000
 #: The tiny excess that keeps a default endpoint "1 a inside" feasible under rounding.
 INSIDE_EXCESS = 1e-9
 #: Most bins of a network's spatial index (:mod:`planner.geometry.network`; 8 bytes each).
 MAX_BINS = 2_000_000
-#: The index's bins are half the thinnest radius, coarser when the box would need more than
-#: MAX_BINS; a network whose bins would exceed this many thinnest radii is refused (its box is
-#: hundreds of thin radii across on every side: the lattice of such a vessel would not fit).
-MAX_BIN_PER_RADIUS = 4.0
 
 
 def index_bin_size(box_volume: float, r_min: float) -> float:
@@ -77,26 +73,40 @@ class NetworkArrays(NamedTuple):
         is that of the cut disc (the end sphere's when this end is the wider one, else the
         cone's section at the node, see :func:`end_radius`).
         """
-        out = []
-        for node in self.open_nodes:
-            e, side = self.edge_at(int(node))
-            here, there = self.edges[e, side], self.edges[e, 1 - side]
-            p, q = self.nodes[here, :3], self.nodes[there, :3]
-            length = float(np.linalg.norm(q - p))
-            r_here, r_there = self.radii[e, side], self.radii[e, 1 - side]
-            out.append((p.copy(), (q - p) / length,
-                        end_radius(float(r_here), float(r_there), length)))
-        return out
+        table = self.first_edges()
+        return [self.open_end(int(node), table) for node in self.open_nodes]
+
+    def open_end(self, node: int, table=None) -> tuple[np.ndarray, np.ndarray, float]:
+        """:meth:`open_ends`' entry of one node (an open end); ``table`` is
+        :meth:`first_edges` if the caller has it."""
+        first, sides = self.first_edges() if table is None else table
+        e, side = int(first[node]), int(sides[node])
+        here, there = self.edges[e, side], self.edges[e, 1 - side]
+        p, q = self.nodes[here, :3], self.nodes[there, :3]
+        length = float(np.linalg.norm(q - p))
+        r_here, r_there = self.radii[e, side], self.radii[e, 1 - side]
+        return p.copy(), (q - p) / length, end_radius(float(r_here), float(r_there), length)
 
     def edge_at(self, node: int) -> tuple[int, int]:
         """(edge, side) of the first edge at ``node``: side 0 when the node is the edge's i."""
-        hit = np.argwhere(self.edges == node)
-        return int(hit[0, 0]), int(hit[0, 1])
+        e, side = self.first_edges()
+        return int(e[node]), int(side[node])
+
+    def first_edges(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per node, the first edge at it and its side (0: the node is the edge's i), int64
+        (N,) each; -1 for a node on no edge. One pass over the edges (a tree of 16
+        generations has 65 536 open ends: a search per end took minutes)."""
+        flat = self.edges.ravel()
+        nodes, first = np.unique(flat, return_index=True)
+        edge = np.full(len(self.nodes), -1, dtype=np.int64)
+        side = np.full(len(self.nodes), -1, dtype=np.int64)
+        edge[nodes], side[nodes] = first // 2, first % 2
+        return edge, side
 
     def inside_point(self, k: int, depth: float = CLEARANCE) -> tuple[float, float, float]:
         """The point ``depth`` (a, times 1 + 1e-9) inside open end ``k`` (node order), on its
         axis: the default start (k = 0) and target (k = 1)."""
-        centre, normal, _ = self.open_ends()[k]
+        centre, normal, _ = self.open_end(int(self.open_nodes[k]))
         p = centre + depth * (1.0 + INSIDE_EXCESS) * normal
         return (float(p[0]), float(p[1]), float(p[2]))
 
@@ -176,8 +186,12 @@ def parse_edges(raw: Any, nodes: tuple, key: str = "vessel.edges") -> tuple[tupl
     return tuple(edges)
 
 
-def check_network(nodes: tuple, edges: tuple, key: str = "vessel") -> NetworkArrays:
+def check_network(nodes: tuple, edges: tuple, key: str = "vessel",
+                  thin_ok: bool = False) -> NetworkArrays:
     """Check a parsed network and resolve its edge radii.
+
+    ``thin_ok`` lets edges be as thin as the robot or thinner (a Murray tree's last
+    generations: no robot centre fits there, which matters only for an endpoint placed there).
 
     Raises
     ------
@@ -190,50 +204,54 @@ def check_network(nodes: tuple, edges: tuple, key: str = "vessel") -> NetworkArr
     """
     arrays = network_arrays(nodes, edges)
     pts, radii = arrays.nodes[:, :3], arrays.radii
-    seen: dict[tuple[int, int], int] = {}
-    for k, (i, j) in enumerate(arrays.edges.tolist()):
+    i, j = arrays.edges[:, 0], arrays.edges[:, 1]
+    length = np.sqrt(((pts[j] - pts[i]) ** 2).sum(axis=1))
+    # The checks run on all edges at once (a 16-generation tree has 131 071); the first
+    # failing edge is reported, in the order a loop over the edges would meet it.
+    pair = np.sort(arrays.edges, axis=1)
+    _, first_of = np.unique(pair, axis=0, return_index=True)
+    repeat = np.ones(len(pair), dtype=bool)
+    repeat[first_of] = False
+    thin = np.zeros(len(pair), dtype=bool) if thin_ok else radii.min(axis=1) <= CLEARANCE
+    nested = np.abs(radii[:, 0] - radii[:, 1]) >= length
+    bad = (i == j) | repeat | (length == 0.0) | thin | nested
+    if bad.any():
+        k = int(np.argmax(bad))
         where = f"{key}.edges[{k}]"
-        pair = (min(i, j), max(i, j))
-        if i == j:
-            raise SceneError(f"{where}: joins node {i} to itself (a zero-length edge)")
-        if pair in seen:
-            raise SceneError(f"{where}: repeats {key}.edges[{seen[pair]}] (nodes {i} and {j})")
-        seen[pair] = k
-        length = float(np.linalg.norm(pts[j] - pts[i]))
-        if length == 0.0:
-            raise SceneError(f"{where}: nodes {i} and {j} are at the same place "
+        a, b = int(i[k]), int(j[k])
+        if a == b:
+            raise SceneError(f"{where}: joins node {a} to itself (a zero-length edge)")
+        if repeat[k]:
+            same = np.flatnonzero((pair == pair[k]).all(axis=1))[0]
+            raise SceneError(f"{where}: repeats {key}.edges[{same}] (nodes {a} and {b})")
+        if length[k] == 0.0:
+            raise SceneError(f"{where}: nodes {a} and {b} are at the same place "
                              "(a zero-length edge)")
         ri, rj = float(radii[k, 0]), float(radii[k, 1])
-        if min(ri, rj) <= CLEARANCE:
-            raise SceneError(f"{where}: its radius ({ri:g} at node {i}, {rj:g} at node {j}) must "
+        if thin[k]:
+            raise SceneError(f"{where}: its radius ({ri:g} at node {a}, {rj:g} at node {b}) must "
                              f"exceed the robot's {CLEARANCE:g} a clearance")
-        if abs(ri - rj) >= length:
-            raise SceneError(f"{where}: its radii {ri:g} and {rj:g} differ by the edge's length "
-                             f"{length:g} or more, so one end sphere would contain the other")
+        raise SceneError(f"{where}: its radii {ri:g} and {rj:g} differ by the edge's length "
+                         f"{length[k]:g} or more, so one end sphere would contain the other")
     component = _component_of_first(arrays.edges, len(pts))
     if not component.all():
         lost = np.flatnonzero(~component)
         shown = ", ".join(str(n) for n in lost[:8]) + (", ..." if lost.size > 8 else "")
         raise SceneError(f"{key}.edges: the network is disconnected: node(s) {shown} cannot be "
                          "reached from node 0")
-    r_min = float(radii.min())
-    box = (pts.max(axis=0) - pts.min(axis=0)) + 2 * float(radii.max())
-    if index_bin_size(float(np.prod(box)), r_min) > MAX_BIN_PER_RADIUS * r_min:
-        raise SceneError(f"{key}.nodes: the network's box ({' x '.join(f'{b:.4g}' for b in box)}"
-                         f" a) is too large for its thinnest radius ({r_min:g} a) to index; "
-                         "shrink the network or thicken its thinnest edges")
     opens = arrays.open_nodes
     if opens.size < 2:
         raise SceneError(f"{key}.edges: a network needs at least two open ends (nodes on one "
                          f"edge only), for the default start and target and a flow's inlet "
                          f"and outlet; this one has {opens.size}")
-    for node in opens.tolist():
-        e, _ = arrays.edge_at(node)
-        i, j = arrays.edges[e]
-        if float(np.linalg.norm(pts[j] - pts[i])) <= 2 * CLEARANCE:
-            raise SceneError(f"{key}.edges[{e}]: ends open at node {node} but is only "
-                             f"{np.linalg.norm(pts[j] - pts[i]):g} a long; a robot needs more "
-                             f"than {2 * CLEARANCE:g} a")
+    first, _ = arrays.first_edges()
+    e_open = first[opens]
+    short = length[e_open] <= 2 * CLEARANCE
+    if short.any():
+        k = int(np.argmax(short))
+        e, node = int(e_open[k]), int(opens[k])
+        raise SceneError(f"{key}.edges[{e}]: ends open at node {node} but is only "
+                         f"{length[e]:g} a long; a robot needs more than {2 * CLEARANCE:g} a")
     return arrays
 
 

@@ -21,8 +21,9 @@ from typing import Any
 
 import numpy as np
 
-#: Allowed ``generations`` (10 gives 2047 segments; the lattice limits the size anyway).
-MAX_GENERATIONS = 10
+#: Allowed ``generations`` (16 gives 131 071 segments: a Murray tree from an arteriole down to
+#: capillaries; the global layer builds its lattice only along the route, docs/method.md §6).
+MAX_GENERATIONS = 16
 #: Murray's law: a child's radius is its parent's over 2^(1/3).
 MURRAY_RATIO = 2.0 ** (-1.0 / 3.0)
 
@@ -33,12 +34,17 @@ def perpendicular_basis(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     e1 is built from the world axis least aligned with d, so the basis is the same on every
     machine (for d = +z: e1 = +x, e2 = +y).
     """
-    helper = np.zeros(3)
-    helper[int(np.argmin(np.abs(d)))] = 1.0
-    e1 = helper - (helper @ d) * d
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(d, e1)
-    return e1, e2
+    e1, e2 = perpendicular_bases(np.asarray(d, dtype=float).reshape(1, 3))
+    return e1[0], e2[0]
+
+
+def perpendicular_bases(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`perpendicular_basis` of every row of ``d`` (M, 3): two (M, 3) arrays."""
+    helper = np.zeros_like(d)
+    helper[np.arange(len(d)), np.argmin(np.abs(d), axis=1)] = 1.0
+    e1 = helper - (helper * d).sum(axis=1, keepdims=True) * d
+    e1 /= np.sqrt((e1 * e1).sum(axis=1, keepdims=True))
+    return e1, np.cross(d, e1)
 
 
 def tree_network(spec: Any) -> tuple[tuple[tuple[float, ...], ...], tuple[tuple, ...]]:
@@ -58,27 +64,54 @@ def tree_network(spec: Any) -> tuple[tuple[tuple[float, ...], ...], tuple[tuple,
     edges : tuple of (i, j, r_i, r_j)
         ``2^(g+1) - 1`` edges, parent before child, each with its own radius at both ends.
     """
+    xyz, radius, parent = tree_arrays(spec)
+    nodes = tuple(zip(*xyz.T.tolist(), radius.tolist()))
+    edges = tuple(zip(parent[1:].tolist(), range(1, len(parent)), radius[1:].tolist(),
+                      radius[1:].tolist()))
+    return nodes, edges
+
+
+def tree_arrays(spec: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The tree of :func:`tree_network` as arrays, one generation at a time.
+
+    Every tip of a generation splits at once; the random turns are drawn in tip order, so the
+    tree is the one a tip-by-tip loop grows, to the last bit (a 16-generation tree has 131 071
+    segments: a loop over them took 8 s).
+
+    Returns
+    -------
+    xyz : ndarray, shape (N, 3)
+        Node positions, a (N = ``2^(g+1)``).
+    radius : ndarray, shape (N,)
+        Radius of the segment that ends at each node, a (node 0: the root's).
+    parent : ndarray of int64, shape (N,)
+        The node each node's segment starts at (node 0 has none: -1).
+    """
     rng = np.random.default_rng(spec.seed)
     tilt = math.radians(spec.angle)
-    radius, length = float(spec.root_radius), float(spec.root_length)
-    nodes: list[tuple[float, ...]] = [(0.0, 0.0, 0.0, radius), (0.0, 0.0, length, radius)]
-    edges: list[tuple] = [(0, 1, radius, radius)]
-    # Each open tip: (node, unit direction of its segment, radius, length).
-    tips = [(1, np.array([0.0, 0.0, 1.0]), radius, length)]
+    r, seg_length = float(spec.root_radius), float(spec.root_length)
+    total = 2 ** (int(spec.generations) + 1)
+    xyz = np.zeros((total, 3))
+    xyz[1, 2] = seg_length
+    radius = np.full(total, r)
+    parent = np.full(total, -1, dtype=np.int64)
+    parent[1] = 0
+    tips = np.array([1])
+    d = np.array([[0.0, 0.0, 1.0]])
     for _ in range(int(spec.generations)):
-        grown = []
-        for node, d, r, seg_length in tips:
-            e1, e2 = perpendicular_basis(d)
-            turn = rng.uniform(0.0, 2.0 * math.pi)
-            side = math.cos(turn) * e1 + math.sin(turn) * e2
-            r_child, l_child = r * MURRAY_RATIO, seg_length * spec.length_ratio
-            start = np.array(nodes[node][:3])
-            for sign in (1.0, -1.0):
-                direction = math.cos(tilt) * d + sign * math.sin(tilt) * side
-                direction /= np.linalg.norm(direction)
-                end = start + l_child * direction
-                nodes.append((float(end[0]), float(end[1]), float(end[2]), r_child))
-                edges.append((node, len(nodes) - 1, r_child, r_child))
-                grown.append((len(nodes) - 1, direction, r_child, l_child))
-        tips = grown
-    return tuple(nodes), tuple(edges)
+        n = len(tips)
+        e1, e2 = perpendicular_bases(d)
+        turn = rng.uniform(0.0, 2.0 * math.pi, n)
+        side = np.cos(turn)[:, None] * e1 + np.sin(turn)[:, None] * e2
+        r, seg_length = r * MURRAY_RATIO, seg_length * spec.length_ratio
+        directions = np.empty((n, 2, 3))
+        for s, sign in enumerate((1.0, -1.0)):
+            v = math.cos(tilt) * d + sign * math.sin(tilt) * side
+            directions[:, s] = v / np.sqrt((v * v).sum(axis=1, keepdims=True))
+        # A tip's two children are numbered one after the other: + side first.
+        ids = 2 * tips[0] + np.arange(2 * n)
+        xyz[ids] = (xyz[tips][:, None] + seg_length * directions).reshape(-1, 3)
+        radius[ids] = r
+        parent[ids] = np.repeat(tips, 2)
+        tips, d = ids, directions.reshape(-1, 3)
+    return xyz, radius, parent

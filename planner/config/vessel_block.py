@@ -97,12 +97,11 @@ def _resolve_tree(spec: VesselSpec) -> VesselSpec:
     if not 0 <= g <= MAX_GENERATIONS:
         raise SceneError(f"vessel.generations: must lie in 0..{MAX_GENERATIONS} (got {g})")
     positive("vessel.root_radius", spec.root_radius)
-    leaf = spec.root_radius * MURRAY_RATIO**g
-    if leaf <= clearance:
-        raise SceneError(
-            f"vessel.root_radius: the leaves' radius root_radius / 2^(generations/3) = {leaf:g} "
-            f"must exceed the robot's {clearance:g} a clearance"
-        )
+    if spec.root_radius <= clearance:
+        raise SceneError(f"vessel.root_radius: must exceed the robot's {clearance:g} a "
+                         f"clearance (got {spec.root_radius:g})")
+    # Leaves thinner than the robot are allowed (Murray radii of capillaries): no robot centre
+    # fits there, which is an error only for an endpoint put there (the global layer says so).
     positive("vessel.root_length", spec.root_length)
     if spec.root_length <= 2 * clearance:
         raise SceneError(
@@ -126,7 +125,7 @@ def _resolve_tree(spec: VesselSpec) -> VesselSpec:
             )
     nodes, edges = tree_network(spec)
     try:
-        check_network(nodes, edges, key="tree")
+        check_network(nodes, edges, key="tree", thin_ok=True)
     except SceneError as exc:  # a tree too large to index; say which keys made it
         raise SceneError(f"vessel.generations: the tree these keys grow is not a valid vessel "
                          f"({str(exc).partition(': ')[2]})") from None

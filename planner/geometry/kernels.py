@@ -416,9 +416,10 @@ def feasible(world, x, y, z):
     """True when a robot centre at (x, y, z) keeps 1 a from the wall, the ends and every cell.
 
     Called, not inlined: compiled once per world family and linked into every kernel that
-    tests points (the lattice, the sensor, the smoothing) instead of being typed again inside
-    each, for ~15 % more time per test (docs/method.md §10 has the compile times). The
-    simulator's substep loop, the hottest, inlines :func:`feasible_inline` (the same test).
+    tests points (the sensor, the smoothing, the lattice of a mesh) instead of being typed
+    again inside each, for ~15 % more time per test (docs/method.md §10 has the compile
+    times). The hottest loops inline :func:`feasible_inline` (the same test): the simulator's
+    substeps and the lattice's blocks of plain and network worlds.
     """
     return (inside_vessel(world, x, y, z, ROBOT_CLEARANCE)
             and not in_cells(world, x, y, z, True))
@@ -426,7 +427,8 @@ def feasible(world, x, y, z):
 
 @njit(cache=True, inline="always")
 def feasible_inline(world, x, y, z):
-    """:func:`feasible`, inlined into its caller: the simulator's substep loop only."""
+    """:func:`feasible`, inlined into its caller: the simulator's substep loop and
+    :func:`planner.global_planner.sparse_grid.feasible_blocks`."""
     return (inside_vessel(world, x, y, z, ROBOT_CLEARANCE)
             and not in_cells(world, x, y, z, True))
 

@@ -20,6 +20,7 @@ cover the start or the target (the user placed them).
 
 from __future__ import annotations
 
+import math
 from typing import Callable, Optional
 
 import numpy as np
@@ -27,8 +28,13 @@ import numpy as np
 from planner.config import CellSpec, RbcSpec
 from planner.errors import PlacementError, SceneError
 from planner.geometry.rbc import (
+    COLLISION_LIPSCHITZ,
+    HALF_THICKNESS_PER_SCALE,
+    RADIUS_PER_SCALE,
+    RIM_HALF_THICKNESS_PER_SCALE,
     ROBOT_CLEARANCE,
     SHAPE_VOLUME,
+    THICKNESS_SLOPE,
     Cells,
     bounding_radius,
     cell_volume,
@@ -49,6 +55,16 @@ MAX_CELLS = 50_000
 KEEP_CLEAR_MARGIN = 1.0
 
 _TEMPLATE = surface_template(n_angle=64, n_radial=12, n_height=5)
+#: Farthest template point from the cell's centre per unit scale (4.2: the rim's edge).
+_TEMPLATE_REACH = float(np.linalg.norm(_TEMPLATE, axis=1).max())
+#: The template's two rim edges (rings at h = ±1.3 s): a candidate that pokes out of the
+#: vessel nearly always does so there, so these are tested before the other ~1 000 points.
+_PROBE = np.flatnonzero(
+    (np.abs(np.abs(_TEMPLATE[:, 2]) - RIM_HALF_THICKNESS_PER_SCALE) < 1e-12)
+    & (np.hypot(_TEMPLATE[:, 0], _TEMPLATE[:, 1]) > RADIUS_PER_SCALE - 1e-9))
+#: Slack of the geometric certificates below, a: far above the rounding of the tests they
+#: stand in for (~1e-13 a), far below any distance that matters.
+_CERTAIN = 1e-6
 
 
 def random_unit_vectors(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -57,21 +73,35 @@ def random_unit_vectors(rng: np.random.Generator, n: int) -> np.ndarray:
     return v / np.linalg.norm(v, axis=1, keepdims=True)
 
 
-def _surface_points(centers, axes, scales) -> np.ndarray:
+def cell_surfaces(centers, axes, scales) -> np.ndarray:
     """Template surface points placed on each cell, shape (M, K, 3)."""
     u, v = orthonormal_basis(axes)
     rot = np.stack([u, v, axes], axis=2)  # (M, 3, 3), columns are the cell frame
     # A batched matmul, not einsum: the same (M, K, 3) products, ~5x faster (einsum runs its
     # own unoptimised loop here; it was a third of a placement's time).
-    return np.matmul(_TEMPLATE, rot.transpose(0, 2, 1)) * scales[:, None, None] + centers[:, None]
+    out = np.matmul(_TEMPLATE, rot.transpose(0, 2, 1))
+    out *= scales[:, None, None]  # in place: a second ~1 MB array costs its page faults
+    # + centers[:, None], one coordinate at a time: the same sums, but numpy broadcasts a
+    # (M, 1, 3) operand over (M, K, 3) in inner loops three elements long (1.6 ms a batch,
+    # most of this function; 0.1 ms so).
+    for d in range(3):
+        out[..., d] += centers[:, d, None]
+    return out
 
 
-def _inside_shape(points, center, axis, scale, margin) -> np.ndarray:
+def inside_cell(points, center, axis, scale, margin) -> np.ndarray:
     """Points (..., 3) strictly inside one cell's approximate shape grown by ``margin`` (a)."""
     rel = points - center
     h = rel @ axis
-    rho = np.sqrt(np.maximum((rel * rel).sum(axis=-1) - h * h, 0.0))
+    rho = np.sqrt(np.maximum(_squared_norms(rel) - h * h, 0.0))
     return inside_shape(rho, h, scale, margin, strict=True)
+
+
+def _squared_norms(v) -> np.ndarray:
+    """``(v * v).sum(axis=-1)`` for vectors (..., 3), the same numbers: ``(x² + y²) + z²``,
+    numpy's order. numpy reduces a last axis of three in inner loops three elements long,
+    ~20 µs per 1 000 vectors (half of a point test); this takes ~3 µs."""
+    return (v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1]) + v[..., 2] * v[..., 2]
 
 
 def place_cells(
@@ -154,28 +184,28 @@ def place_cells(
             c = vessel.sample_lumen(rng, batch)
         v = cell_volume(s)
         ok = vessel.inside(c)
-        surf = _surface_points(c[ok], n[ok], s[ok])
+        surf = cell_surfaces(c[ok], n[ok], s[ok])
         row = np.cumsum(ok) - 1  # candidate q's row of surf
         inside = np.zeros(batch, dtype=bool)
-        inside[ok] = vessel.inside(surf).all(axis=1)
+        inside[ok] = _surface_inside(vessel, surf, c[ok], s[ok])
         for q in range(batch):
             if not inside[q] or placed + v[q] > target + tol:
                 misses += 1
                 continue
-            if clear is not None and _inside_shape(
+            if clear is not None and inside_cell(
                 clear, c[q], n[q], s[q], ROBOT_CLEARANCE + KEEP_CLEAR_MARGIN
             ).any():
                 misses += 1
                 continue
             b = bounding_radius(s[q], inflate=0.0)
             if count:
-                d = np.linalg.norm(centers[:count] - c[q], axis=1)
+                # np.linalg.norm(centers[:count] - c[q], axis=1), the same numbers, faster.
+                d = np.sqrt(_squared_norms(centers[:count] - c[q]))
                 near = np.nonzero(d < bound[:count] + b + CELL_GAP)[0]
             else:
                 near = np.zeros(0, dtype=int)
-            if near.size and _overlaps(surf[row[q]], c[q], n[q], s[q],
-                                       np.stack([surfaces[j] for j in near]), centers[near],
-                                       axes[near], scales[near]):
+            if near.size and _overlaps_near(surf[row[q]], c[q], n[q], s[q], surfaces, near,
+                                            d[near], centers, axes, scales):
                 misses += 1
                 continue
             centers[count], axes[count], scales[count], bound[count] = c[q], n[q], s[q], b
@@ -226,11 +256,93 @@ def listed_cells(vessel: Vessel, cells: tuple[CellSpec, ...]) -> Cells:
     return Cells(centers, axes, scales)
 
 
-def _overlaps(mine, center, axis, scale, theirs, centers, axes, scales) -> bool:
+def overlaps_any(mine, center, axis, scale, theirs, centers, axes, scales) -> bool:
     """Whether a candidate cell comes within CELL_GAP of any of the given cells; ``mine``
-    (K, 3) and ``theirs`` (J, K, 3) are their :func:`_surface_points` (the same numbers
+    (K, 3) and ``theirs`` (J, K, 3) are their :func:`cell_surfaces` (the same numbers
     whether computed for one cell or many)."""
     for j in range(len(scales)):
-        if _inside_shape(mine, centers[j], axes[j], scales[j], CELL_GAP).any():
+        if inside_cell(mine, centers[j], axes[j], scales[j], CELL_GAP).any():
             return True
-    return bool(_inside_shape(theirs, center, axis, scale, CELL_GAP).any())
+    return bool(inside_cell(theirs, center, axis, scale, CELL_GAP).any())
+
+
+def _overlaps_near(mine, center, axis, scale, surfaces, near, dist, centers, axes,
+                   scales) -> bool:
+    """:func:`overlaps_any` of a candidate against the kept cells ``near`` (indices into
+    ``centers``, ``axes``, ``scales`` and the list ``surfaces`` of their
+    :func:`cell_surfaces`, at centre distances ``dist``), the same answer at less cost.
+
+    Each point test gives the same numbers one cell at a time as for a stack, and any hit
+    decides, so the cells are taken nearest first (the likeliest to hit) and the search ends
+    at the first hit; a pair is skipped only when :func:`_apart` proves that neither cell's
+    points can lie in the other.
+    """
+    reach = _TEMPLATE_REACH * scale
+    for k in np.argsort(dist, kind="stable"):
+        j = near[k]
+        if (_apart(centers[j], axes[j], scales[j], center, reach)
+                and _apart(center, axis, scale, centers[j], _TEMPLATE_REACH * scales[j])):
+            continue
+        if _hits(mine, centers[j], axes[j], scales[j]):
+            return True
+        if _hits(surfaces[j], center, axis, scale):
+            return True
+    return False
+
+
+def _hits(surface, center, axis, scale) -> bool:
+    """``inside_cell(surface, center, axis, scale, CELL_GAP).any()`` for a cell's template
+    points ``surface`` (K, 3): its rim edges first, where 98 % of the hits of a placement show
+    (data/curved.yaml), then all of them (the same per-point answers either way)."""
+    return bool(inside_cell(surface[_PROBE], center, axis, scale, CELL_GAP).any()
+                or inside_cell(surface, center, axis, scale, CELL_GAP).any())
+
+
+def _apart(center, axis, scale, other, reach) -> bool:
+    """True when no point within ``reach`` (a) of ``other`` can lie in the cell (``center``,
+    ``axis``, ``scale``) grown by CELL_GAP.
+
+    The grown shape is where ``max(rho - 4s - g, |h| - 0.5s - 0.2 rho - g) < 0``, a
+    COLLISION_LIPSCHITZ-Lipschitz function of the point: where it exceeds that constant times
+    ``reach`` at ``other`` (plus a slack far above rounding), it is positive on the whole ball.
+    """
+    rel = other - center
+    h = float(rel @ axis)
+    rho = math.sqrt(max(float(rel @ rel) - h * h, 0.0))
+    outside = max(rho - RADIUS_PER_SCALE * scale - CELL_GAP,
+                  abs(h) - HALF_THICKNESS_PER_SCALE * scale - THICKNESS_SLOPE * rho - CELL_GAP)
+    return outside > COLLISION_LIPSCHITZ * reach + _CERTAIN
+
+
+def _surface_inside(vessel: Vessel, surf, centers, scales) -> np.ndarray:
+    """``vessel.inside(surf).all(axis=1)`` for candidates' surface points ``surf`` (M, K, 3),
+    bit for bit, at a fraction of the cost.
+
+    A candidate whose centre lies deeper in the vessel than its surface can reach
+    (:func:`_deep_inside`) needs no point test; the others test their rim edges first
+    (:data:`_PROBE`), and only those with all of these inside test every point. Each point's
+    answer is the same whatever is tested with it (the tests go point by point).
+    """
+    out = _deep_inside(vessel, centers, _TEMPLATE_REACH * scales)
+    rest = np.flatnonzero(~out)
+    if rest.size:
+        rest = rest[vessel.inside(surf[rest][:, _PROBE]).all(axis=1)]
+    if rest.size:
+        out[rest] = vessel.inside(surf[rest]).all(axis=1)
+    return out
+
+
+def _deep_inside(vessel: Vessel, centers, reach) -> np.ndarray:
+    """True where every point within ``reach`` (M,) of ``centers`` (M, 3) lies inside a
+    straight or curved vessel (all False for the other kinds).
+
+    ``R_c(z) - d`` is :meth:`Vessel.section_lipschitz`-Lipschitz, so where it exceeds that
+    constant times the reach at the centre (and both ends are farther than the reach) it is
+    positive on the whole ball.
+    """
+    if not vessel.has_axis:
+        return np.zeros(len(centers), dtype=bool)
+    z = centers[:, 2]
+    wall = vessel.section_radius(z) - vessel.axis_distance(centers)
+    return ((wall > vessel.section_lipschitz() * reach + _CERTAIN)
+            & (z > reach + _CERTAIN) & (vessel.spec.length - z > reach + _CERTAIN))

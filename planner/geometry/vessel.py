@@ -135,16 +135,47 @@ class Vessel:
 
     def part_boxes(self) -> np.ndarray:
         """Boxes whose union covers the lumen, shape (K, 2, 3): (lo, hi) per box, a; a network's
-        are its segments' exact boxes, a volume's the blocks of its mask that hold lumen, every
-        other bounded kind has one box, :meth:`bounds`."""
+        are its segments' exact boxes, a volume's the blocks of its mask that hold lumen, a
+        curved vessel's its slabs along z (:meth:`_slab_boxes`), every other bounded kind has
+        one box, :meth:`bounds`."""
         if self.is_network:
             return self.network.boxes.copy()
         if self.kind == VesselKind.VOLUME:  # a mask knows where its lumen is
             from planner.config.volume_file import read_volume
 
             return read_volume(self.spec).part_boxes()
+        if self.kind == VesselKind.CURVED:
+            return self._slab_boxes()
         lo, hi = self.bounds()
         return np.stack([lo, hi])[None]
+
+    def _slab_boxes(self, thickness: float = 8.0, samples: int = 16) -> np.ndarray:
+        """A curved vessel's lumen covered slab by slab: each z-slab of ``thickness`` a (one
+        lattice block at the default 1 a spacing; at most 1024 slabs) gets the box of its
+        sections. The bounding box of a winding vessel is mostly wall and outside (Fig. 4I:
+        3.8 M candidate points for 0.73 M nodes), and every candidate point costs the lattice a
+        feasibility test; the slabs' boxes hold ~40 % fewer.
+
+        Each slab's extremes of ``R_c`` and ``y_c`` come from ``samples`` + 1 sections, widened
+        by the most either can change between two of them, so the boxes hold the lumen whole.
+        """
+        s = self.spec
+        n = int(min(1024, max(1, math.ceil(s.length / thickness))))
+        z = np.linspace(0.0, s.length, n * samples + 1)
+        step = s.length / (n * samples)
+        radius = self.section_radius(z)
+        yc = self.axis_offset(z)[:, 1]
+        # Between two samples R_c and y_c change by at most |R_c'| and |y_c'| times the step.
+        slack = (abs(s.r0 * s.k2) + abs(s.r1 * s.k1)) * step
+        # Slab i spans the samples i*samples … (i+1)*samples; its sections' extremes:
+        rows = np.arange(n)[:, None] * samples + np.arange(samples + 1)
+        r = radius[rows].max(axis=1) + slack
+        boxes = np.empty((n, 2, 3))
+        boxes[:, 0, 0], boxes[:, 1, 0] = -r, r
+        boxes[:, 0, 1] = yc[rows].min(axis=1) - r
+        boxes[:, 1, 1] = yc[rows].max(axis=1) + r
+        boxes[:, 0, 2], boxes[:, 1, 2] = z[rows[:, 0]], z[rows[:, -1]]
+        return boxes
 
     def direction_at(self, points: np.ndarray) -> Optional[np.ndarray]:
         """A unit local direction of the vessel at each point, shape ``points.shape``: straight
@@ -231,6 +262,15 @@ class Vessel:
         points = np.asarray(points, dtype=float)
         offset = self.axis_offset(points[..., 2])
         return np.hypot(points[..., 0] - offset[..., 0], points[..., 1] - offset[..., 1])
+
+    def section_lipschitz(self) -> float:
+        """Lipschitz constant of ``R_c(z) - d`` over space (d as in :meth:`axis_distance`):
+        ``sqrt(1 + (|r1 k1| + |r0 k2|)²)`` for a curved vessel, 1 for a straight one (and
+        for the other kinds, which have no z-slices)."""
+        s = self.spec
+        if self.kind == VesselKind.CURVED:
+            return math.sqrt(1.0 + (abs(s.r1 * s.k1) + abs(s.r0 * s.k2)) ** 2)
+        return 1.0
 
     def inside(self, points: np.ndarray, clearance: float = 0.0) -> np.ndarray:
         """Whether points lie inside the vessel keeping ``clearance`` from wall and ends.

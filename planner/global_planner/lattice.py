@@ -332,7 +332,9 @@ def _box_points(boxes: np.ndarray, spacing: float, shape) -> int:
 
 
 def build_lattice(world, spacing: float = 1.0, endpoints=None, margin: float = 10.0,
-                  memory_budget: Optional[int] = None, box=None, upper: bool = True) -> Lattice:
+                  memory_budget: Optional[int] = None, box=None, upper: bool = True,
+                  parts: Optional[np.ndarray] = None,
+                  lumen_volume: Optional[float] = None) -> Lattice:
     """Build the lattice of a world.
 
     Parameters
@@ -350,6 +352,13 @@ def build_lattice(world, spacing: float = 1.0, endpoints=None, margin: float = 1
         An explicit grid (origin (3,) in a, shape of 3 ints), overriding the automatic box.
     upper : bool
         A lazy graph stores only the upper triangle (default; see the module docstring).
+    parts : ndarray, shape (K, 2, 3), optional
+        Only the blocks meeting these boxes (a) hold nodes (a corridor,
+        :mod:`planner.global_planner.corridor`); default the vessel's part boxes, or the
+        whole explicit ``box``.
+    lumen_volume : float, optional
+        Bound on the lumen volume the ``parts`` hold, a³, for the first memory check
+        (default the vessel's).
 
     Raises
     ------
@@ -364,7 +373,10 @@ def build_lattice(world, spacing: float = 1.0, endpoints=None, margin: float = 1
         lo, shape = np.asarray(box[0], dtype=float), tuple(int(n) for n in box[1])
     spacing = float(spacing)
     hint = f"use a coarser --spacing (now {spacing:g} a)"
-    boxes = part_boxes(world, lo, spacing, shape, whole=box is not None)
+    if parts is not None:
+        boxes = np.asarray(parts, dtype=float).reshape(-1, 2, 3)
+    else:
+        boxes = part_boxes(world, lo, spacing, shape, whole=box is not None)
     table = sparse_grid.block_table_bytes(shape)
 
     def check(points: int, nodes: int) -> None:
@@ -375,6 +387,8 @@ def build_lattice(world, spacing: float = 1.0, endpoints=None, margin: float = 1
     # the vessel volume the node count.
     points = _box_points(boxes, spacing, shape)
     volume = math.inf if world.vessel.is_free else world.vessel.volume
+    if lumen_volume is not None:
+        volume = min(volume, float(lumen_volume))
     check(points, int(min(points, volume / spacing**3)))
     coords = sparse_grid.candidate_blocks(lo, spacing, shape, boxes)
     points = coords.shape[0] * BLOCK_POINTS

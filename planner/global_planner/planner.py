@@ -331,9 +331,6 @@ class GlobalPlanner:
         if not s_snap.feasible:
             notes.append(f"start {_fmt(s_snap.point)} is {s_snap.reason}; the path starts at "
                          f"the nearest lattice node, {s_snap.distance:.3g} a away")
-        if sm.unverified:
-            notes.append(f"{sm.unverified} lattice edge(s) of the path clip an obstacle and "
-                         "could not be rerouted")
         guide_pts, guide_seconds = None, 0.0
         if guide:
             t2 = time.perf_counter()

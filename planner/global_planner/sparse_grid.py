@@ -16,9 +16,10 @@ Nodes are numbered in C order of their grid index ``(i ny + j) nz + k`` — the 
 dense mask's ``flatnonzero`` — whatever the blocks, so a lattice over a straight or curved
 vessel (one part box: the whole grid) numbers its nodes exactly as a dense build does.
 
-Feasibility is :func:`planner.geometry.kernels.feasible` at each point of the candidate blocks,
-evaluated at ``lo[d] + h * index`` exactly as ``World.feasible_grid`` does, so the masks agree
-bit for bit. Lengths in a.
+Feasibility is :func:`planner.geometry.kernels.feasible` at each point of the candidate blocks
+(inlined for plain and network worlds: :func:`feasible_blocks`), evaluated at
+``lo[d] + h * index`` exactly as ``World.feasible_grid`` does, so the masks agree bit for bit.
+Lengths in a.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from planner.geometry.kernels import feasible
+from planner.geometry.kernels import feasible, feasible_inline
 from planner.geometry.neighbours import neighbour_offsets
 
 #: Points per block edge (a power of two: block and local index are a shift and a mask).
@@ -141,13 +142,50 @@ def candidate_blocks(lo, spacing: float, shape, boxes) -> np.ndarray:
     return np.argwhere(mark).astype(np.int64)
 
 
-@njit(cache=True, parallel=True)
 def feasible_blocks(world, lo, spacing, shape, coords):
     """Feasibility of every point of the blocks ``coords`` (S, 3): bool (S, B, B, B).
 
     Points beyond the grid read as not feasible. The point coordinates are computed as
-    ``lo[d] + spacing * index``, the expression of ``kernels.feasible_grid``.
+    ``lo[d] + spacing * index``, the expression of ``kernels.feasible_grid``, and the test is
+    :func:`~planner.geometry.kernels.feasible`: inlined for plain and network worlds, called
+    for meshes.
+
+    A call passes every array of the world struct at every point; over the millions of points
+    of a lattice that cost more than the test itself: data/curved.yaml (2.2 M candidate
+    points) 0.30 CPU-s called, 0.08 inlined; data/tree.yaml (6.8 M, the network's larger
+    struct) 8.8 against 0.11. Inlining types the test again inside the kernel, 2–6 s more on a
+    first run (an empty kernel cache); a mesh's clearance-field lookup would add ~5 s there
+    (issue 25's first-run goal is measured on a mesh) for a 2× faster test, so meshes call it.
     """
+    kernel = _blocks_called if hasattr(world, "field_values") else _blocks_inlined
+    return kernel(world, lo, spacing, shape, coords)
+
+
+@njit(cache=True, parallel=True)
+def _blocks_inlined(world, lo, spacing, shape, coords):
+    """:func:`feasible_blocks` with :func:`~planner.geometry.kernels.feasible_inline`."""
+    n = coords.shape[0]
+    out = np.zeros((n, BLOCK, BLOCK, BLOCK), dtype=np.bool_)
+    for s in prange(n):
+        i0 = coords[s, 0] * BLOCK
+        j0 = coords[s, 1] * BLOCK
+        k0 = coords[s, 2] * BLOCK
+        for a in range(min(BLOCK, shape[0] - i0)):
+            i = i0 + a
+            x = lo[0] + spacing * i
+            for b in range(min(BLOCK, shape[1] - j0)):
+                j = j0 + b
+                y = lo[1] + spacing * j
+                for c in range(min(BLOCK, shape[2] - k0)):
+                    k = k0 + c
+                    out[s, a, b, c] = feasible_inline(world, x, y, lo[2] + spacing * k)
+    return out
+
+
+@njit(cache=True, parallel=True)
+def _blocks_called(world, lo, spacing, shape, coords):
+    """:func:`feasible_blocks` calling :func:`~planner.geometry.kernels.feasible` (the same
+    loop as :func:`_blocks_inlined`)."""
     n = coords.shape[0]
     out = np.zeros((n, BLOCK, BLOCK, BLOCK), dtype=np.bool_)
     for s in prange(n):

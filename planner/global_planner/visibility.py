@@ -27,18 +27,25 @@ largest possible intrusion. The bound is built from
 * ``cap`` (default 4 a): cells are indexed in a private bin grid in which every cell is
   registered wherever it comes within ``cap`` of a bin, so one bin lookup suffices.
 
+A trace along a wall at (near) zero clearance would creep at ``eta`` the whole way (10⁴ steps
+per a). Where both ends of a segment lie in one convex piece of the vessel (a straight vessel;
+one segment of a network), the wall is certified for the whole chord from the ends' depths
+(:func:`convex_wall_clear`), and only the cells are traced.
+
 All lengths are in a (robot radius).
 """
 
 from __future__ import annotations
 
 import math
+
 import numpy as np
 from numba import njit, prange
+from numba.extending import overload
 
-from planner.config import VesselKind
 from planner.geometry import kernels
 from planner.geometry.kernels import CellBins, VesselParams
+from planner.geometry.network_kernels import deepest_segment, segment_inside
 from planner.geometry.rbc import (
     COLLISION_LIPSCHITZ,
     HALF_THICKNESS_PER_SCALE,
@@ -90,12 +97,9 @@ def wall_lipschitz(vessel) -> float:
     """Lipschitz constant of the wall term: ``R_c(z) - d(x, y, z)`` for a curved vessel, the
     network depth (1: a max of mins of distances), the mesh clearance field
     (:data:`MESH_FIELD_LIPSCHITZ`); 1 for straight and free."""
-    s = vessel.spec
     if vessel.is_mesh:  # a mesh or a volume: both are tested through the clearance field
         return MESH_FIELD_LIPSCHITZ
-    if vessel.kind == VesselKind.CURVED:
-        return math.sqrt(1.0 + (abs(s.r1 * s.k1) + abs(s.r0 * s.k2)) ** 2)
-    return 1.0
+    return vessel.section_lipschitz()
 
 
 def clearance_args(world, cap: float = DEFAULT_CAP) -> ClearanceArrays:
@@ -121,18 +125,10 @@ def clearance_args(world, cap: float = DEFAULT_CAP) -> ClearanceArrays:
     )
 
 
-@njit(cache=True)  # called, not inlined: see planner.geometry.kernels.feasible
-def clearance_bound(c, x, y, z):
-    """Lower bound on the distance from (x, y, z) to the infeasible set, a; < 0 when infeasible."""
-    best = c.cap
-    if c.kind == kernels.KIND_NETWORK or c.kind == kernels.KIND_MESH:
-        best = min(best, (kernels.vessel_depth(c, x, y, z) - ROBOT_CLEARANCE) / c.wall_lipschitz)
-    elif c.kind != kernels.KIND_FREE:
-        ends = min(z - ROBOT_CLEARANCE, c.length - ROBOT_CLEARANCE - z)
-        yc, radius = kernels.section(c, z)
-        dy = y - yc
-        wall = (radius - ROBOT_CLEARANCE - math.sqrt(x * x + dy * dy)) / c.wall_lipschitz
-        best = min(best, ends, wall)
+@njit(cache=True, inline="always")
+def cells_bound(c, x, y, z, best):
+    """``min(best, lower bound on the distance from (x, y, z) to every cell's infeasible
+    shell)``, a; < 0 inside a cell's shell. The cell part of :func:`clearance_bound`."""
     centers, axes, scales, bound = c.centers, c.axes, c.scales, c.bound_radius
     if scales.shape[0] == 0:
         return best
@@ -161,6 +157,116 @@ def clearance_bound(c, x, y, z):
     return best
 
 
+@njit(cache=True)  # called, not inlined: see planner.geometry.kernels.feasible
+def clearance_bound(c, x, y, z):
+    """Lower bound on the distance from (x, y, z) to the infeasible set, a; < 0 when infeasible."""
+    best = c.cap
+    if c.kind == kernels.KIND_NETWORK or c.kind == kernels.KIND_MESH:
+        best = min(best, (kernels.vessel_depth(c, x, y, z) - ROBOT_CLEARANCE) / c.wall_lipschitz)
+    elif c.kind != kernels.KIND_FREE:
+        ends = min(z - ROBOT_CLEARANCE, c.length - ROBOT_CLEARANCE - z)
+        yc, radius = kernels.section(c, z)
+        dy = y - yc
+        wall = (radius - ROBOT_CLEARANCE - math.sqrt(x * x + dy * dy)) / c.wall_lipschitz
+        best = min(best, ends, wall)
+    return cells_bound(c, x, y, z, best)
+
+
+def convex_wall_clear(c, a, b, clearance):
+    """Whether the wall and ends keep at least ``clearance`` (a, from the robot's centre) from
+    every point of the segment a→b, certified from its two ends alone; False when the ends do
+    not share a convex piece of the vessel (which says nothing about the segment).
+
+    A straight vessel (a cylinder cut by its end planes) and each segment of a network (a
+    round cone cut at its open ends) are convex, and so is the part of one that lies at least
+    ``clearance`` deep: a chord between two of its points stays in it. That certifies the
+    wall over the whole chord at once, so a trace need not creep along a wall it runs beside
+    (the lattice nodes of a cylinder of integer radius lie on the feasible boundary, and a
+    trace along them otherwise takes 10⁴ steps per a). The ends are tested as
+    :func:`planner.geometry.kernels.feasible` tests points, to the bit. Curved vessels and
+    meshes have no such pieces (False); free space has no wall (True). Compiled code only
+    (the implementation is chosen per vessel family).
+    """
+    raise TypeError("convex_wall_clear runs in compiled code")
+
+
+@overload(convex_wall_clear, inline="always")
+def _convex_wall_clear_family(c, a, b, clearance):
+    family = kernels.struct_family(c)
+    if family == "network":
+        def network(c, a, b, clearance):
+            # The deepest segment of either end is the piece most likely to hold both.
+            ea = deepest_segment(c, a[0], a[1], a[2])[0]
+            if ea >= 0 and segment_inside(c, ea, a[0], a[1], a[2], clearance) and \
+                    segment_inside(c, ea, b[0], b[1], b[2], clearance):
+                return True
+            eb = deepest_segment(c, b[0], b[1], b[2])[0]
+            return eb >= 0 and eb != ea and \
+                segment_inside(c, eb, a[0], a[1], a[2], clearance) and \
+                segment_inside(c, eb, b[0], b[1], b[2], clearance)
+        return network
+    if family == "mesh":
+        def mesh(c, a, b, clearance):
+            return False
+        return mesh
+
+    def axis(c, a, b, clearance):
+        if c.kind == kernels.KIND_FREE:
+            return True
+        if c.kind != kernels.KIND_STRAIGHT:
+            return False  # a curved vessel's lumen is not convex
+        return kernels.inside_vessel(c, a[0], a[1], a[2], clearance) and \
+            kernels.inside_vessel(c, b[0], b[1], b[2], clearance)
+    return axis
+
+
+@njit(cache=True)
+def segment_trace(w, c, a, b, margin, slope, eta, max_steps):
+    """:func:`segment_clear` that also says what it cost: the number of bound evaluations the
+    trace took, positive when the segment is clear, negative (or 0) when it is not.
+
+    Callers that must bound their work (the smoothing's pattern search) count these."""
+    dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
+    fa = clearance_bound(c, a[0], a[1], a[2])
+    fb = clearance_bound(c, b[0], b[1], b[2])
+    if fa < 0.0 or fb < 0.0:
+        return 0
+    # Where the wall is certified for the whole chord, only the cells are traced.
+    wall_done = convex_wall_clear(c, a, b, ROBOT_CLEARANCE + margin)
+    t = 0.0
+    for n in range(1, max_steps + 1):
+        if t >= length:
+            t = length
+        u = t / length if length > 0.0 else 0.0
+        x, y, z = a[0] + dx * u, a[1] + dy * u, a[2] + dz * u
+        if wall_done:
+            # The wall is certified: the exact test of the cells is all that is left.
+            f = cells_bound(c, x, y, z, c.cap)
+            if f < 0.0 or kernels.in_cells(w, x, y, z, True):
+                return -n
+        else:
+            f = clearance_bound(c, x, y, z)
+            if f < 0.0 or not kernels.feasible(w, x, y, z):
+                return -n
+        if margin > 0.0:
+            need = min(margin, fa + slope * t, fb + slope * (length - t))
+            if f < need:
+                return -n
+            # The requirement grows by at most ``slope`` per a, F falls by at most 1 per a.
+            step = (f - need) / (1.0 + slope)
+        else:
+            step = f
+        if t >= length:
+            return n
+        if step < eta:
+            # Below the margin tolerance: creep, but never farther than keeps F >= 0 (up to
+            # the feasibility tolerance ETA).
+            step = min(eta, max(f, ETA))
+        t += step
+    return -max_steps
+
+
 @njit(cache=True)
 def segment_clear(w, c, a, b, margin, slope, eta, max_steps):
     """Whether segment a→b is feasible and keeps a clearance bound of ``margin`` (a).
@@ -170,39 +276,10 @@ def segment_clear(w, c, a, b, margin, slope, eta, max_steps):
     segment may leave a low-clearance point as long as it gains clearance at that rate:
     ``required(t) = min(margin, F(a) + slope t, F(b) + slope (L - t))``. ``eta`` (a) is the
     shortfall tolerated on the margin; feasibility itself is always traced to :data:`ETA`.
-    Both ends must be feasible.
+    Both ends must be feasible. A trace that has not reached ``b`` after ``max_steps``
+    evaluations counts as not clear.
     """
-    dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-    length = math.sqrt(dx * dx + dy * dy + dz * dz)
-    fa = clearance_bound(c, a[0], a[1], a[2])
-    fb = clearance_bound(c, b[0], b[1], b[2])
-    if fa < 0.0 or fb < 0.0:
-        return False
-    t = 0.0
-    for _ in range(max_steps):
-        if t >= length:
-            t = length
-        u = t / length if length > 0.0 else 0.0
-        x, y, z = a[0] + dx * u, a[1] + dy * u, a[2] + dz * u
-        f = clearance_bound(c, x, y, z)
-        if f < 0.0 or not kernels.feasible(w, x, y, z):
-            return False
-        if margin > 0.0:
-            need = min(margin, fa + slope * t, fb + slope * (length - t))
-            if f < need:
-                return False
-            # The requirement grows by at most ``slope`` per a, F falls by at most 1 per a.
-            step = (f - need) / (1.0 + slope)
-        else:
-            step = f
-        if t >= length:
-            return True
-        if step < eta:
-            # Below the margin tolerance: creep, but never farther than keeps F >= 0 (up to
-            # the feasibility tolerance ETA).
-            step = min(eta, max(f, ETA))
-        t += step
-    return False
+    return segment_trace(w, c, a, b, margin, slope, eta, max_steps) > 0
 
 
 @njit(cache=True, parallel=True)

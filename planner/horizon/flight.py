@@ -1,0 +1,95 @@
+"""Flying a vessel at scale through the receding horizon (docs/method.md §6, windows).
+
+:func:`run_windowed` is :func:`planner.hierarchy.run_hierarchical` for a route too long or
+wide for one lattice: a :class:`~planner.global_planner.windows.WindowBuilder` builds the
+window ahead of the robot (lattice, cells, goal); the same :class:`~planner.hierarchy.Flight`
+follows each window's guide with the proxies and re-planning of any other run, hands over
+within :data:`~planner.global_planner.windows.HANDOFF` of the window's goal, and the next
+window is built from where the robot is. The simulator's world is swapped for the new
+window's (static cells only: the blocks it keeps are the same cells).
+
+The path length of the time ratio is the stitched path: each window's smoothed shortest path
+from where the robot entered it to the point of it nearest where the robot left it (the last
+window's to the target). Lengths in a.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+import numpy as np
+
+from planner.global_planner.windows import HANDOFF, RoutePolyline, WindowBuilder
+from planner.hierarchy import Flight, LoopConfig, RunResult, time_ratio
+
+
+def run_windowed(vessel, scene, route: RoutePolyline, controller: str = "policy",
+                 policy=None, seed: int = 0, loop: Optional[LoopConfig] = None,
+                 record: bool = True, on_step: Optional[Callable[[int], None]] = None,
+                 on_window: Optional[Callable[[int], None]] = None,
+                 keep_clear: Optional[np.ndarray] = None) -> tuple[RunResult, dict]:
+    """Fly ``scene.start`` → ``scene.target`` window by window along ``route``; the cells
+    keep ``keep_clear`` (K, 3) clear (default: the start and the target).
+
+    Returns
+    -------
+    result : RunResult
+        As :func:`~planner.hierarchy.run_hierarchical` gives it; ``plan`` is the last
+        window's plan, ``path_length`` the stitched path's.
+    facts : dict
+        ``windows``, ``nodes`` (the largest window's), ``volume_fraction`` (of the blocks
+        made).
+
+    Raises
+    ------
+    PlanningError
+        A window whose lattice cannot reach its goal, or an infeasible target.
+    """
+    loop = loop or LoopConfig()
+    target = np.asarray(scene.target, dtype=float)
+    clear = (np.stack([np.asarray(scene.start, dtype=float), target]) if keep_clear is None
+             else keep_clear)
+    builder = WindowBuilder(vessel, scene.rbc, route, target, loop.spacing, clear,
+                            loop.known_world)
+    flight = None
+    position = np.asarray(scene.start, dtype=float)
+    length = lattice_length = 0.0
+    arrived = None
+    while True:
+        window = builder.build(position)
+        if on_window is not None:
+            on_window(builder.windows)
+        plan = window.planner.plan(position, window.goal, guide=True,
+                                   lookahead=loop.lookahead)
+        if flight is None:
+            start = plan.start_snap.point if plan.start_snap.feasible else plan.lattice_path[0]
+            flight = Flight(window.world, scene, start, controller, policy, seed=seed,
+                            loop=loop, record=record, on_step=on_step)
+        else:
+            flight.sim.world = window.world
+        remaining = loop.max_steps - flight.steps
+        radius = loop.success_radius if window.final else HANDOFF
+        arrived = flight.follow(loop.proxies(window.world, plan), window.goal, plan.replan,
+                                radius, remaining)
+        if window.final or arrived is None:
+            length += float(plan.length)
+            lattice_length += float(plan.lattice_length)
+            break
+        # The window's path up to its point nearest where the robot hands over.
+        part = RoutePolyline.of(plan.path, np.zeros(len(plan.path))).arc_of(flight.position)
+        length += part
+        lattice_length += part * float(plan.lattice_length) / max(float(plan.length), 1e-12)
+        position = flight.believed.copy()
+    reached = bool(window.final and arrived is not None)
+    steps = flight.steps
+    dt = scene.robot.control_dt
+    result = RunResult(
+        reached=reached, steps=steps, time=steps * dt, final_distance=flight.distance(target),
+        path_length=length, lattice_length=lattice_length,
+        time_ratio=time_ratio(steps, dt, scene.robot.v_sp, length) if reached else None,
+        collisions=int(flight.state.collisions[0]), replans=flight.replans,
+        trajectory_length=flight.travelled, controller=controller, plan=plan,
+        record=flight.record, turn_per_step=flight.turn_per_step, pushes=flight.pushes,
+        detour_steps=flight.detour_steps)
+    return result, {"windows": builder.windows, "nodes": builder.max_nodes,
+                    "volume_fraction": builder.volume_fraction}
