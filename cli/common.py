@@ -68,10 +68,11 @@ GLOBAL_MAP_OPTION = typer.Option("cells", "--global-map", help="What the global 
                                  "imaged; the robot still collides with them and meets them "
                                  "only through its sensor).")
 GLOBAL_MODE_OPTION = typer.Option("auto", "--global-mode", help="How much lattice the global "
-                                  "layer builds (docs/method.md §6): auto (the whole vessel's, "
-                                  "or for a network or tree at scale a corridor along the "
-                                  "route over its segment graph, cells made only there), full, "
-                                  "or corridor (also on a small network: to compare the two).")
+                                  "layer builds (docs/method.md §6): auto (the whole vessel's; "
+                                  "at scale, a corridor along the route over a network's or "
+                                  "tree's segment graph, or windows ahead of the robot along a "
+                                  "single vessel, cells made only there), or force full, "
+                                  "corridor or window (plan only) to compare them.")
 REPLAN_EVERY_OPTION = typer.Option(None, "--replan-every", help="Also re-plan from the robot's "
                                    "position every N control steps (0: only when it stalls or "
                                    "strays). Default: 10 when the cells move (rbc.motion) and "

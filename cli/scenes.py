@@ -8,7 +8,9 @@ from typing import NamedTuple, Optional
 import numpy as np
 
 from planner.config import SceneSpec, load_scene
-from planner.geometry.blocks import AT_SCALE_VOLUME, at_scale
+from planner.geometry.blocks import (AT_SCALE_VOLUME, at_scale, cells_in_blocks, expected_cells,
+                                     whole_vessel_blocks)
+from planner.geometry.placement import MAX_CELLS
 from planner.geometry.world import World
 
 
@@ -60,10 +62,11 @@ def refuse_moving_cells(spec: SceneSpec, command: str) -> None:
 
 
 def build_world(spec: SceneSpec, as_json: bool = False, vessel=None) -> World:
-    """Place the cells, keeping the scene's start and target clear (with a progress bar on
-    long placements), and index them; ``vessel`` is the scene's, if the caller built it. A
-    vessel at scale is refused here: its cells are made along a route
-    (:func:`build_for_route`) or in a box (``scene --box``)."""
+    """Place the whole vessel's cells, keeping the scene file's start and target clear (with a
+    progress bar on long placements), and index them; ``vessel`` is the scene's, if the caller
+    built it. A vessel at scale gets every block's cells (the ones a route through them
+    meets), refused beyond ``MAX_CELLS``: its routes make them along the way
+    (:func:`build_for_route`), ``scene --box`` in a region."""
     from microbot.common import fail, progress
     from planner.geometry.placement import place_cells
     from planner.geometry.vessel import Vessel
@@ -71,11 +74,18 @@ def build_world(spec: SceneSpec, as_json: bool = False, vessel=None) -> World:
     vessel = Vessel(spec.vessel) if vessel is None else vessel
     if spec.rbc.volume_fraction <= 0 or vessel.is_free or spec.rbc.cells is not None:
         return World.build(vessel, place_cells(vessel, spec.rbc))
-    if at_scale(vessel, spec.rbc):
-        fail(f"this vessel is at scale (a lumen of {vessel.volume:.3g} a³, more than "
-             f"{AT_SCALE_VOLUME:.0e}): its cells are made only where a route needs them; use "
-             "`microbot plan` or `shortest-path`, or `scene --box` to list a region's cells")
     clear = layout_endpoints(spec)
+    if at_scale(vessel, spec.rbc):  # every block: the same cells a route through them meets
+        count = expected_cells(vessel, spec.rbc)
+        if count > MAX_CELLS:
+            fail(f"rbc.volume_fraction: this vessel at scale would need ~{count:,} cells at "
+                 f"once, more than the {MAX_CELLS:,} microbot makes at once; `microbot plan` "
+                 "and `shortest-path` make them along the route, `scene --box` in a region")
+        with progress(as_json) as bar:
+            task = bar.add_task("placing cells (per block)", total=100)
+            made = cells_in_blocks(vessel, spec.rbc, whole_vessel_blocks(vessel), clear,
+                                   progress=lambda f: bar.update(task, completed=round(100 * f)))
+        return World.build(vessel, made.cells)
     with progress(as_json) as bar:
         task = bar.add_task("placing cells", total=100)
         cells = place_cells(vessel, spec.rbc, keep_clear=clear,
@@ -127,6 +137,9 @@ def build_for_route(spec: SceneSpec, as_json: bool = False, mode: str = "auto") 
         fail("rbc.motion.kind: moving cells are simulated only on a vessel's whole lattice "
              f"(vessels up to {AT_SCALE_VOLUME:.0e} a³ of lumen, this one has "
              f"{vessel.volume:.3g}; and not with --global-mode window); use kind: static here")
+    if mode == "window" and spec.rbc.cells is not None:
+        fail("--global-mode window: a window makes its cells per block from rbc.volume_fraction; "
+             "this scene lists its cells (rbc.cells or rbc.file)")
     if mode == "window" or (mode == "auto" and chosen == "window"):
         if chosen != "window":
             route = (axis_route(vessel, start, target) if vessel.has_axis else
@@ -185,26 +198,29 @@ def at_scale_summary(spec: SceneSpec, vessel, box, as_json: bool) -> dict:
     """``scene``'s facts for a vessel at scale: the expected count and fraction, or with
     ``box`` (6 floats, a) the cells of the blocks the box meets whose centres lie in it —
     made exactly as a flight there makes them (start and target kept clear)."""
-    from microbot.common import progress
-    from planner.geometry.blocks import blocks_meeting, cells_in_blocks
+    from microbot.common import fail, progress
+    from planner.geometry.blocks import BLOCK_EDGE, blocks_meeting
     from planner.geometry.rbc import Cells, cell_volume
 
     out = {"vessel_volume": vessel.volume, "vessel": spec.vessel.as_yaml(),
            "start": list(spec.start), "target": list(spec.target)}
     if box is None:
-        lo_s, hi_s = spec.rbc.scale
-        mean = float(cell_volume(np.linspace(lo_s, hi_s, 101)).mean())
         return {**out, "volume_fraction": spec.rbc.volume_fraction,
-                "rbc_count": int(round(spec.rbc.volume_fraction * vessel.volume / mean)),
-                "rbcs": [], "listed": False,
-                "note": "a vessel at scale makes its cells block by block where they are "
-                        "needed; the count is the expected one; list a region's cells with "
+                "rbc_count": expected_cells(vessel, spec.rbc), "rbcs": [], "listed": False,
+                "note": f"too many cells to list at once (more than {MAX_CELLS:,}): a vessel "
+                        "at scale makes its cells block by block where they are needed; the "
+                        "count is the expected one; list a region's cells with "
                         "--box X0,Y0,Z0,X1,Y1,Z1"}
     lo, hi = np.asarray(box[:3]), np.asarray(box[3:])
+    blocks = blocks_meeting(np.stack([lo, hi])[None])
+    most = len(blocks) * spec.rbc.volume_fraction * BLOCK_EDGE**3 / float(
+        cell_volume(spec.rbc.scale[0]))
+    if most > 4 * MAX_CELLS:  # full blocks of the smallest cells: an upper bound
+        fail(f"--box: {len(blocks):,} blocks of {BLOCK_EDGE:g} a could hold ~{most:,.0f} "
+             f"cells, far more than the {MAX_CELLS:,} listed at once; use a smaller box")
     with progress(as_json) as bar:
         task = bar.add_task("placing cells (per block)", total=100)
-        made = cells_in_blocks(vessel, spec.rbc, blocks_meeting(np.stack([lo, hi])[None]),
-                               keep_clear=layout_endpoints(spec),
+        made = cells_in_blocks(vessel, spec.rbc, blocks, keep_clear=layout_endpoints(spec),
                                progress=lambda f: bar.update(task, completed=round(100 * f)))
     cells = made.cells
     inside = np.all((cells.centers >= lo) & (cells.centers <= hi), axis=1)

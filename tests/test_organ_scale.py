@@ -116,14 +116,30 @@ def test_plan_at_scale_reports_the_corridor_and_arrives(cli, small_scale):
     assert out["reached"]
 
 
-def test_scene_at_scale_without_a_box_gives_the_count_and_says_to_use_box(cli, small_scale):
+def test_scene_at_scale_lists_every_block_or_gives_the_count(cli, small_scale, monkeypatch):
+    spec = load_scene(TREE)
+    corridor = prepare_corridor(Vessel(spec.vessel), spec.rbc, spec.start, spec.target)
+    res = cli("scene", "--vessel", TREE, "--json")
+    assert res.exit_code == 0, res.output
+    whole = np.array([c["center"] for c in json.loads(res.stdout)["rbcs"]])
+    # Every block the vessel meets: the corridor's blocks are among them, with the same cells.
+    mine = {tuple(c) for c in corridor.world.cells.centers.tolist()}
+    assert mine and mine <= {tuple(c) for c in whole.tolist()}
+    import microbot.commands.scene as scene_command
+    import microbot.scenes as scenes
+
+    monkeypatch.setattr(scenes, "MAX_CELLS", 10)
+    monkeypatch.setattr(scene_command, "MAX_CELLS", 10)
     res = cli("scene", "--vessel", TREE, "--json")
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)
-    assert out["rbcs"] == [] and out["listed"] is False and out["rbc_count"] > 0
+    assert out["rbcs"] == [] and out["listed"] is False and out["rbc_count"] > 10
     assert "--box" in out["note"]
     bad = cli("scene", "--vessel", TREE, "--box", "0,0,0,-1,1,1")
     assert bad.exit_code == 2 and "--box" in bad.stderr
+    refused = cli("simulate", "--vessel", TREE, "--steps", "3", "--json")
+    assert refused.exit_code == 2 and "--box" in refused.stderr
+    assert "Traceback" not in refused.stderr
 
 
 def test_shortest_path_at_scale_matches_the_full_lattice_route_length(cli, small_scale):
@@ -165,12 +181,6 @@ def test_the_route_polyline_measures_and_boxes_the_axis():
         p = route.at(s)
         assert np.any(np.all((boxes[:, 0] <= p - 10) & (boxes[:, 1] >= p + 10), axis=1))
     assert boxes[:, 1, 0].max() <= 16.0 + 1e-9  # the tube, not the vessel's 50 a radius
-
-
-def test_commands_that_need_every_cell_refuse_a_vessel_at_scale(cli, small_scale):
-    res = cli("simulate", "--vessel", TREE, "--steps", "3", "--json")
-    assert res.exit_code == 2 and "at scale" in res.stderr and "--box" in res.stderr
-    assert "Traceback" not in res.stderr
 
 
 def test_a_thin_leaf_is_an_error_only_as_an_endpoint(cli, tmp_path):

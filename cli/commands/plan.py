@@ -9,13 +9,14 @@ import numpy as np
 import typer
 
 from microbot.common import (CONTROLLER_OPTION, FLOW_KNOWLEDGE_OPTION, GLOBAL_MAP_OPTION,
-                             GLOBAL_MODE_OPTION, JSON_HELP, LOCAL_DETOUR_OPTION, LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION,
+                             GLOBAL_MODE_OPTION, JSON_HELP, LOCAL_DETOUR_OPTION,
+                             LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION,
                              PROXY_OPTION, REPLAN_EVERY_OPTION, SEED_OPTION, SPACING_OPTION,
                              VESSEL_HELP, check_flight, check_writable_dir, command, emit, fail,
                              loop_config, out, parse_vector, progress)
 from microbot.scenes import (build_for_route, global_summary, layout_endpoints, route_planner,
                              scene_with_overrides)
-from planner.geometry.world import World
+from planner.geometry.vessel import Vessel
 
 
 @command
@@ -75,7 +76,11 @@ def plan(
     if setup.mode == "window" and out_dir is not None:
         fail("--out: a run through lattice windows (a vessel at scale, docs/method.md §6) "
              "writes no files yet; use --json")
-    world = setup.world if setup.world is not None else World.build(spec.vessel)
+    world = setup.world
+    if world is None:  # windows: check the target among its own blocks' cells, before flying
+        from planner.global_planner.windows import target_world
+
+        world = target_world(Vessel(spec.vessel), spec.rbc, spec.target, layout_endpoints(spec))
     reason = world.why_infeasible(spec.target)
     if reason:
         fail(f"target {tuple(spec.target)} is {reason}")
@@ -84,7 +89,6 @@ def plan(
         task = bar.add_task("planning the global path", total=max_steps)
         flying = dict(on_step=lambda k: bar.update(task, completed=k, description="flying"))
         if setup.mode == "window":
-            from planner.geometry.vessel import Vessel
             from planner.horizon.flight import run_windowed
 
             result, facts = run_windowed(

@@ -11,6 +11,8 @@ import typer
 from microbot.common import (JSON_HELP, VESSEL_HELP, check_writable_file, command, emit, fail, out,
                              parse_vector)
 from microbot.scenes import at_scale_summary, build_world, scale_of, scene_with_overrides
+from planner.geometry.blocks import expected_cells
+from planner.geometry.placement import MAX_CELLS
 from planner.geometry.rbc import Cells
 
 
@@ -45,10 +47,10 @@ def scene(
         fail(f"--box: each of X0,Y0,Z0 must be below X1,Y1,Z1, got {box!r}")
     result = {"kind": spec.vessel.kind, "vessel_description": spec.vessel.describe()}
     large = scale_of(spec)
-    if large is not None:
+    if large is not None and (corner is not None or expected_cells(large, spec.rbc) > MAX_CELLS):
         if export is not None:
-            fail("--export: a vessel at scale has no whole set of cells to export; use --box "
-                 "with --json to list a region's")
+            fail("--export: exports the whole scene; a vessel at scale is exported only where "
+                 f"its cells number at most {MAX_CELLS:,}, and not with --box")
         result.update(at_scale_summary(spec, large, corner, as_json))
         emit(result, as_json, _render)
         return

@@ -126,7 +126,7 @@ def _resolve_tree(spec: VesselSpec) -> VesselSpec:
     nodes, edges = tree_network(spec)
     try:
         check_network(nodes, edges, key="tree", thin_ok=True)
-    except SceneError as exc:  # a tree too large to index; say which keys made it
+    except SceneError as exc:  # an invalid network grown from these keys: say which made it
         raise SceneError(f"vessel.generations: the tree these keys grow is not a valid vessel "
                          f"({str(exc).partition(': ')[2]})") from None
     return spec

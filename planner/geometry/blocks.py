@@ -11,12 +11,15 @@ the fraction the scene asks for, and the robot meets exactly the cells that
 ``microbot scene --box`` reports for the same region.
 
 A vessel at scale (lumen volume above :data:`AT_SCALE_VOLUME`) is placed this way, only in the
-blocks the global layer's corridor needs; a smaller one keeps the whole-vessel placement of
-:mod:`planner.geometry.placement` (its cells, and every figure measured on them, unchanged).
+blocks the global layer's corridor or window needs (or in every block, for a command that needs
+the whole vessel's cells and when they number at most ``MAX_CELLS``); a smaller one keeps the
+whole-vessel placement of :mod:`planner.geometry.placement` (its cells, and every figure
+measured on them, unchanged).
 
 What the block rule costs: no cell centre lies within a cell's reach (at most 8.4 a at scale
 2) of a block face on the block's inside unless the cell is thin across the face, so cells
 thin out slightly in a shell along the faces; the fraction per block is still the scene's.
+Cells of two blocks never overlap, but may come closer than ``CELL_GAP`` across a face.
 """
 
 from __future__ import annotations
@@ -51,6 +54,18 @@ RIM = np.flatnonzero((np.abs(np.abs(TEMPLATE[:, 2]) - RIM_HALF_THICKNESS_PER_SCA
 #: Candidates drawn per batch, and the misses in a row after which a block stops short.
 BATCH = 64
 MAX_MISSES = 600
+
+
+def expected_cells(vessel: Vessel, rbc: RbcSpec) -> int:
+    """The number of cells the scene's fraction asks for in the whole vessel."""
+    lo_s, hi_s = rbc.scale
+    mean = float(cell_volume(np.linspace(lo_s, hi_s, 101)).mean())
+    return int(round(rbc.volume_fraction * vessel.volume / mean))
+
+
+def whole_vessel_blocks(vessel: Vessel) -> np.ndarray:
+    """Every block that meets the vessel's part boxes, (B, 3) int64."""
+    return blocks_meeting(np.asarray(vessel.part_boxes(), dtype=float).reshape(-1, 2, 3))
 
 
 def at_scale(vessel: Vessel, rbc: RbcSpec) -> bool:
@@ -138,7 +153,10 @@ def block_cells(vessel: Vessel, rbc: RbcSpec, block,
         near = np.all((clear > lo - 20.0) & (clear < hi + 20.0), axis=1)
         clear = clear[near] if near.any() else None
     small = 0.5 * float(cell_volume(lo_s))
-    reach_max = float(bounding_radius(hi_s, inflate=0.0))
+    # A centre this deep holds the whole cell inside the vessel: the clearance is measured in
+    # the z-slice of a curved vessel, whose wall term is section_lipschitz()-Lipschitz.
+    deep = float(bounding_radius(hi_s, inflate=0.0)) * (
+        vessel.section_lipschitz() if vessel.has_axis else 1.0)
     capacity = int(target / float(cell_volume(lo_s))) + 2
     kept = empty_kept(capacity)
     state = np.zeros(3)  # count, placed volume, misses in a row
@@ -154,7 +172,7 @@ def block_cells(vessel: Vessel, rbc: RbcSpec, block,
         ok = np.all(c - extent > lo, axis=1) & np.all(c + extent < hi, axis=1)
         # In the vessel: only a centre near the wall needs its surface points tested.
         shallow = np.flatnonzero(ok)
-        shallow = shallow[~vessel.inside(c[shallow], clearance=reach_max)]
+        shallow = shallow[~vessel.inside(c[shallow], clearance=deep)]
         if shallow.size:
             surf = cell_surfaces(c[shallow], axis[shallow], s[shallow])
             # The rim's edges first: a cell that pokes out of the vessel nearly always does
@@ -195,20 +213,14 @@ def cells_in_blocks(vessel: Vessel, rbc: RbcSpec, blocks: np.ndarray,
             parts.append(cells)
         if progress is not None:
             progress((b + 1) / len(blocks))
+    return BlockCells(join_cells(parts), blocks, volume)
+
+
+def join_cells(parts: list) -> Cells:
+    """One :class:`Cells` of several, in order (empty for none)."""
+    parts = [p for p in parts if len(p)]
     if not parts:
-        return BlockCells(Cells.empty(), blocks, volume)
-    cells = Cells(np.concatenate([p.centers for p in parts]),
-                  np.concatenate([p.axes for p in parts]),
-                  np.concatenate([p.scales for p in parts]))
-    return BlockCells(cells, blocks, volume)
-
-
-def cells_in_box(vessel: Vessel, rbc: RbcSpec, lo, hi,
-                 keep_clear: Optional[np.ndarray] = None,
-                 progress: Optional[Callable[[float], None]] = None) -> Cells:
-    """The cells whose centres lie in the box ``[lo, hi]`` (a), from the blocks it meets."""
-    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
-    made = cells_in_blocks(vessel, rbc, blocks_meeting(np.stack([lo, hi])[None]), keep_clear,
-                           progress).cells
-    keep = np.all((made.centers >= lo) & (made.centers <= hi), axis=1)
-    return Cells(made.centers[keep], made.axes[keep], made.scales[keep])
+        return Cells.empty()
+    return Cells(np.concatenate([p.centers for p in parts]),
+                 np.concatenate([p.axes for p in parts]),
+                 np.concatenate([p.scales for p in parts]))

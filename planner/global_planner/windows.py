@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.errors import PlanningError
-from planner.geometry.blocks import at_scale, block_cells, blocks_meeting
+from planner.geometry.blocks import at_scale, block_cells, blocks_meeting, join_cells
 from planner.geometry.rbc import Cells
 from planner.geometry.world import World
 from planner.global_planner.corridor import (CELL_REACH, LATTICE_BUDGET, corridor_fits,
@@ -128,7 +128,8 @@ def network_polyline(vessel, edges: np.ndarray, start, target) -> RoutePolyline:
     return RoutePolyline.of(points, radius)
 
 
-def window_goal(lattice: Lattice, route: RoutePolyline, s: float, search: float = 6.0) -> np.ndarray:
+def window_goal(lattice: Lattice, route: RoutePolyline, s: float,
+                search: float = 6.0) -> np.ndarray:
     """A lattice node near the route point at arc length ``s``: the window's goal, (3,) a.
 
     The nearest node within ``search`` a (a cell may sit on the route there); walking back
@@ -197,6 +198,7 @@ class WindowBuilder:
         self.keep_clear = keep_clear
         self.known = known
         self._cells: dict = {}
+        self._counted: set = set()
         self.windows = 0
         self.max_nodes = 0
         self.cell_volume = 0.0
@@ -209,25 +211,23 @@ class WindowBuilder:
                 cells, volume = ((Cells.empty(), 0.0) if self.rbc.volume_fraction <= 0 else
                                  block_cells(self.vessel, self.rbc, block, self.keep_clear))
                 self._cells[block] = cells
-                self.cell_volume += float(cells.volumes.sum()) if len(cells) else 0.0
-                self.lumen_volume += volume
+                if block not in self._counted:  # a block made again is the same block
+                    self._counted.add(block)
+                    self.cell_volume += float(cells.volumes.sum()) if len(cells) else 0.0
+                    self.lumen_volume += volume
         keep = set(need)
         for block in [b for b in self._cells if b not in keep]:
             del self._cells[block]
-        parts = [self._cells[b] for b in need if len(self._cells[b])]
-        if not parts:
-            return World.build(self.vessel)
-        return World.build(self.vessel, Cells(np.concatenate([p.centers for p in parts]),
-                                              np.concatenate([p.axes for p in parts]),
-                                              np.concatenate([p.scales for p in parts])))
+        return World.build(self.vessel, join_cells([self._cells[b] for b in need]))
 
-    def build(self, position) -> Window:
-        """The window ahead of ``position`` (3,) a."""
+    def build(self, position, half_width: float = TUBE_HALF_WIDTH) -> Window:
+        """The window ahead of ``position`` (3,) a, its tube ``half_width`` a about the route
+        (where the vessel is narrower, the vessel's width)."""
         p = np.asarray(position, dtype=float)
         s0 = self.route.arc_of(p)
         s1 = s0 + WINDOW_LENGTH
         final = s1 >= self.route.length - HANDOFF
-        boxes = self.route.boxes(s0 - WINDOW_BACK, s1, TUBE_HALF_WIDTH)
+        boxes = self.route.boxes(s0 - WINDOW_BACK, s1, half_width)
         # The robot and (last window) the target boxed in too: either may lie off the tube.
         ends = [p] + ([self.target] if final else [])
         boxes = np.concatenate([boxes] + [np.stack([e - 4.0, e + 4.0])[None] for e in ends])
@@ -245,6 +245,17 @@ class WindowBuilder:
     def volume_fraction(self) -> float:
         """Σ V_cell / lumen volume over every block made so far."""
         return self.cell_volume / self.lumen_volume if self.lumen_volume > 0 else 0.0
+
+
+def target_world(vessel, rbc, target, keep_clear: np.ndarray) -> World:
+    """The vessel with the cells of the blocks around ``target`` (3,) a, made as the last
+    window makes them: enough to tell whether the target is feasible before any flight (a cell
+    that covers it has its centre within its 8.4 a reach)."""
+    p = np.asarray(target, dtype=float)
+    blocks = blocks_meeting(np.stack([p, p])[None], 10.0)
+    cells = [block_cells(vessel, rbc, b, keep_clear)[0] for b in blocks] \
+        if rbc.volume_fraction > 0 else []
+    return World.build(vessel, join_cells(cells))
 
 
 def choose_mode(vessel, rbc, start, target, spacing: float = 1.0):

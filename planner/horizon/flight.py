@@ -19,7 +19,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from planner.global_planner.windows import HANDOFF, RoutePolyline, WindowBuilder
+from planner.errors import PlanningError
+from planner.global_planner.windows import HANDOFF, TUBE_HALF_WIDTH, RoutePolyline, WindowBuilder
 from planner.hierarchy import Flight, LoopConfig, RunResult, time_ratio
 
 
@@ -59,8 +60,13 @@ def run_windowed(vessel, scene, route: RoutePolyline, controller: str = "policy"
         window = builder.build(position)
         if on_window is not None:
             on_window(builder.windows)
-        plan = window.planner.plan(position, window.goal, guide=True,
-                                   lookahead=loop.lookahead)
+        try:
+            plan = window.planner.plan(position, window.goal, guide=True,
+                                       lookahead=loop.lookahead)
+        except PlanningError:  # cells seal the tube here: once more, twice as wide
+            window = builder.build(position, half_width=2.0 * TUBE_HALF_WIDTH)
+            plan = window.planner.plan(position, window.goal, guide=True,
+                                       lookahead=loop.lookahead)
         if flight is None:
             start = plan.start_snap.point if plan.start_snap.feasible else plan.lattice_path[0]
             flight = Flight(window.world, scene, start, controller, policy, seed=seed,

@@ -53,18 +53,25 @@ def register_when_imported() -> None:
 
 
 class _AfterImport(importlib.abc.MetaPathFinder):
-    """Runs ``then()`` once the top-level module ``name`` has executed; finds nothing itself."""
+    """Runs ``then()`` once the top-level module ``name`` has executed; finds nothing itself.
+
+    It stays on ``sys.meta_path`` until the module really runs: a mere probe
+    (``importlib.util.find_spec("gymnasium")``) must not use it up.
+    """
 
     def __init__(self, name: str, then) -> None:
         self.name = name
         self.then = then
+        self.busy = False
 
     def find_spec(self, fullname, path=None, target=None):
-        if fullname != self.name:
+        if fullname != self.name or self.busy:
             return None
-        # Once only, and out of the way so that the real finders locate the module below.
-        sys.meta_path.remove(self)
-        spec = importlib.util.find_spec(fullname)
+        self.busy = True  # the real finders below locate the module
+        try:
+            spec = importlib.util.find_spec(fullname)
+        finally:
+            self.busy = False
         loader = getattr(spec, "loader", None)
         if loader is None or not hasattr(loader, "exec_module"):
             return spec
@@ -72,6 +79,8 @@ class _AfterImport(importlib.abc.MetaPathFinder):
 
         def exec_module(module) -> None:
             run(module)
+            if self in sys.meta_path:
+                sys.meta_path.remove(self)
             self.then()
 
         # The loader itself is kept (its resource readers and the module's __loader__ stay
