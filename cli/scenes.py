@@ -227,3 +227,12 @@ def at_scale_summary(spec: SceneSpec, vessel, box, as_json: bool) -> dict:
     cells = Cells(cells.centers[inside], cells.axes[inside], cells.scales[inside])
     return {**out, "volume_fraction": made.volume_fraction, "rbc_count": len(cells),
             "rbcs": cells.as_records(), "box": list(box), "blocks": int(len(made.blocks))}
+
+
+def warn_unverified(plan) -> None:
+    """One warning line on stderr when the plan kept lattice edges through an obstacle (the
+    JSON's ``unverified_segments`` and ``notes`` say it too)."""
+    if plan.unverified_segments:
+        from microbot.common import report_error
+
+        report_error(plan.notes[-1], label="warning")

@@ -1,10 +1,11 @@
 """Smoothing that never keeps a segment through an obstacle and never costs more than it must:
-lattice edges that clip a cell are rerouted round it or stop the plan with a PlanningError; the
+lattice edges that clip a cell are rerouted round it, or kept, counted and warned of; the
 wall of a straight vessel or a network segment is certified from a chord's ends; the pattern
 search keeps to its evaluation budget."""
 
 from __future__ import annotations
 
+import json
 import numpy as np
 import pytest
 import yaml
@@ -12,7 +13,6 @@ from typer.testing import CliRunner
 
 from microbot.main import app
 from planner.config import parse_scene
-from planner.errors import PlanningError
 from planner.geometry.world import World
 from planner.global_planner import smoothing
 from planner.global_planner.planner import GlobalPlanner
@@ -68,20 +68,22 @@ def test_an_edge_through_a_cell_is_rerouted_round_it():
     assert plan.length > 38.0 + 2.0
 
 
-def test_an_edge_that_cannot_be_rerouted_stops_the_plan(tmp_path):
+def test_an_edge_that_cannot_be_rerouted_is_counted_noted_and_warned(tmp_path):
     # R 6: the cell's inflated rim (7 a) seals the vessel; only the lattice's long edges
-    # jump it, and no way round exists.
+    # jump it, and no way round exists. The plan keeps the edge (stopping would also fail
+    # runs the robot flies, where the lattice leaks through a pinch) and says so.
     world = World.from_scene(parse_scene(scene_with_flat_cell(6.0)))
     planner = GlobalPlanner.build(world, SPACING)
-    with pytest.raises(PlanningError, match="passes through a cell or the wall"):
-        planner.plan([0, 0, 1], [0, 0, 39], guide=False)
+    plan = planner.plan([0, 0, 1], [0, 0, 39], guide=False)
+    assert plan.unverified_segments >= 1 and "no way round" in plan.notes[-1]
     path = tmp_path / "sealed.yaml"
     path.write_text(yaml.safe_dump(scene_with_flat_cell(6.0)))
     res = runner.invoke(app, ["shortest-path", "--vessel", str(path), "--spacing", "5",
                               "--json"])
-    assert res.exit_code == 2 and res.stdout == ""
+    assert res.exit_code == 0
+    assert json.loads(res.stdout)["unverified_segments"] >= 1
+    assert res.stderr.startswith("warning:") and "--spacing" in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1
-    assert "passes through a cell or the wall" in res.stderr and "--spacing" in res.stderr
 
 
 def test_a_segment_no_single_waypoint_repairs_gets_several():

@@ -15,7 +15,7 @@ from microbot.common import (CONTROLLER_OPTION, FLOW_KNOWLEDGE_OPTION, GLOBAL_MA
                              VESSEL_HELP, check_flight, check_writable_dir, command, emit, fail,
                              loop_config, out, parse_vector, progress)
 from microbot.scenes import (build_for_route, global_summary, layout_endpoints, route_planner,
-                             scene_with_overrides)
+                             scene_with_overrides, warn_unverified)
 from planner.geometry.vessel import Vessel
 
 
@@ -102,6 +102,7 @@ def plan(
             result = run_hierarchical(world, spec, controller, policy, seed=seed, loop=loop,
                                       planner=planner, **flying)
             where = global_summary(setup.mode, planner.lattice.nodes)
+    warn_unverified(result.plan)
     # No wall-clock times here: the same scene, seed and options give the same JSON.
     plan_facts = {k: v for k, v in result.plan.summary().items() if not k.endswith("seconds")}
     summary = {**result.summary(), "seed": seed, "scene": str(vessel),

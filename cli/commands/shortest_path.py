@@ -12,7 +12,7 @@ from microbot.common import (EXECUTOR_HELP, GLOBAL_MODE_OPTION, JSON_HELP, RAY_A
                              VESSEL_HELP, WORKERS_OPTION, check_executor, check_writable_dir,
                              command, emit, fail, out, parse_vector, progress)
 from microbot.scenes import (build_for_route, build_world, global_summary, route_planner,
-                             scene_with_overrides)
+                             scene_with_overrides, warn_unverified)
 
 
 @command
@@ -145,6 +145,7 @@ def shortest_path(
     with progress(as_json) as bar:
         bar.add_task("Dijkstra and smoothing", total=None)
         plan = planner.plan(spec.start, spec.target, guide=False)
+    warn_unverified(plan)
     result = {**plan.summary(), "vessel_description": spec.vessel.describe(),
               "global": global_summary(setup.mode, planner.lattice.nodes)}
 

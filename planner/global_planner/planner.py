@@ -331,6 +331,10 @@ class GlobalPlanner:
         if not s_snap.feasible:
             notes.append(f"start {_fmt(s_snap.point)} is {s_snap.reason}; the path starts at "
                          f"the nearest lattice node, {s_snap.distance:.3g} a away")
+        if sm.unverified:
+            notes.append(f"{sm.unverified} lattice edge(s) of the path clip a cell or the wall "
+                         "and no way round them was found on a fine grid (the lattice leaks "
+                         "through a pinch there); try a finer --spacing")
         guide_pts, guide_seconds = None, 0.0
         if guide:
             t2 = time.perf_counter()
