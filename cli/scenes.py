@@ -94,11 +94,12 @@ def build_world(spec: SceneSpec, as_json: bool = False, vessel=None) -> World:
 
 
 class RouteSetup(NamedTuple):
-    """What one route's global layer needs: ``mode`` (full, corridor or window), the world
-    (None in window mode: each window makes its own), the corridor (corridor mode) and the
-    route polyline (window mode)."""
+    """What one route's global layer needs: ``mode`` (full, corridor or window), the vessel,
+    the world (None in window mode: each window makes its own), the corridor (corridor mode)
+    and the route polyline (window mode)."""
 
     mode: str
+    vessel: object
     world: Optional[World]
     corridor: object = None
     route: object = None
@@ -132,7 +133,7 @@ def build_for_route(spec: SceneSpec, as_json: bool = False, mode: str = "auto") 
              f"this one is {spec.vessel.kind}")
     chosen, route = choose_mode(vessel, spec.rbc, start, target)
     if mode == "full" or (mode == "auto" and chosen == "full"):
-        return RouteSetup("full", build_world(spec, as_json, vessel))
+        return RouteSetup("full", vessel, build_world(spec, as_json, vessel))
     if spec.rbc.motion.kind != "static" and (chosen != "full" or mode == "window"):
         fail("rbc.motion.kind: moving cells are simulated only on a vessel's whole lattice "
              f"(vessels up to {AT_SCALE_VOLUME:.0e} a³ of lumen, this one has "
@@ -145,12 +146,12 @@ def build_for_route(spec: SceneSpec, as_json: bool = False, mode: str = "auto") 
             route = (axis_route(vessel, start, target) if vessel.has_axis else
                      network_polyline(vessel, network_route(vessel, start, target).edges,
                                       start, target))
-        return RouteSetup("window", None, route=route)
+        return RouteSetup("window", vessel, None, route=route)
     if chosen == "full":  # a corridor asked for on a vessel that fits whole
         world = build_world(spec, as_json, vessel)
         route = network_route(vessel, start, target)
-        return RouteSetup("corridor", world, Corridor(world, route,
-                                                      corridor_boxes(vessel, route), None))
+        return RouteSetup("corridor", vessel, world,
+                          Corridor(world, route, corridor_boxes(vessel, route), None))
     if chosen == "window":
         route = network_route(vessel, start, target)
     with progress(as_json) as bar:
@@ -163,7 +164,7 @@ def build_for_route(spec: SceneSpec, as_json: bool = False, mode: str = "auto") 
 
         corridor = prepare_corridor(vessel, spec.rbc, start, target, progress=report,
                                     route=route, keep_clear=layout_endpoints(spec))
-    return RouteSetup("corridor", corridor.world, corridor)
+    return RouteSetup("corridor", vessel, corridor.world, corridor)
 
 
 def route_planner(world: World, corridor, spacing: float, endpoints, backend: str = "grid"):
@@ -184,23 +185,13 @@ def global_summary(mode: str, nodes: int, windows: int = 1) -> dict:
     return {"mode": mode, "nodes": int(nodes), "windows": int(windows)}
 
 
-def scale_of(spec: SceneSpec):
-    """The scene's vessel when it is at scale (cells made per block), else None."""
-    if spec.rbc.volume_fraction <= 0 or spec.vessel.kind == "free" or spec.rbc.cells is not None:
-        return None
-    from planner.geometry.vessel import Vessel
-
-    vessel = Vessel(spec.vessel)
-    return vessel if at_scale(vessel, spec.rbc) else None
-
-
 def at_scale_summary(spec: SceneSpec, vessel, box, as_json: bool) -> dict:
     """``scene``'s facts for a vessel at scale: the expected count and fraction, or with
     ``box`` (6 floats, a) the cells of the blocks the box meets whose centres lie in it —
     made exactly as a flight there makes them (start and target kept clear)."""
     from microbot.common import fail, progress
     from planner.geometry.blocks import BLOCK_EDGE, blocks_meeting
-    from planner.geometry.rbc import Cells, cell_volume
+    from planner.geometry.rbc import cell_volume
 
     out = {"vessel_volume": vessel.volume, "vessel": spec.vessel.as_yaml(),
            "start": list(spec.start), "target": list(spec.target)}
@@ -222,9 +213,7 @@ def at_scale_summary(spec: SceneSpec, vessel, box, as_json: bool) -> dict:
         task = bar.add_task("placing cells (per block)", total=100)
         made = cells_in_blocks(vessel, spec.rbc, blocks, keep_clear=layout_endpoints(spec),
                                progress=lambda f: bar.update(task, completed=round(100 * f)))
-    cells = made.cells
-    inside = np.all((cells.centers >= lo) & (cells.centers <= hi), axis=1)
-    cells = Cells(cells.centers[inside], cells.axes[inside], cells.scales[inside])
+    cells = made.cells.in_box(lo, hi)
     return {**out, "volume_fraction": made.volume_fraction, "rbc_count": len(cells),
             "rbcs": cells.as_records(), "box": list(box), "blocks": int(len(made.blocks))}
 

@@ -16,7 +16,6 @@ from microbot.common import (CONTROLLER_OPTION, FLOW_KNOWLEDGE_OPTION, GLOBAL_MA
                              loop_config, out, parse_vector, progress)
 from microbot.scenes import (build_for_route, global_summary, layout_endpoints, route_planner,
                              scene_with_overrides, warn_unverified)
-from planner.geometry.vessel import Vessel
 
 
 @command
@@ -80,7 +79,7 @@ def plan(
     if world is None:  # windows: check the target among its own blocks' cells, before flying
         from planner.global_planner.windows import target_world
 
-        world = target_world(Vessel(spec.vessel), spec.rbc, spec.target, layout_endpoints(spec))
+        world = target_world(setup.vessel, spec.rbc, spec.target, layout_endpoints(spec))
     reason = world.why_infeasible(spec.target)
     if reason:
         fail(f"target {tuple(spec.target)} is {reason}")
@@ -92,7 +91,7 @@ def plan(
             from planner.horizon.flight import run_windowed
 
             result, facts = run_windowed(
-                Vessel(spec.vessel), spec, setup.route, controller, policy, seed=seed,
+                setup.vessel, spec, setup.route, controller, policy, seed=seed,
                 loop=loop, keep_clear=layout_endpoints(spec), on_window=lambda k: bar.update(
                     task, description=f"flying (lattice window {k})"), **flying)
             where = global_summary("window", facts["nodes"], facts["windows"])

@@ -5,15 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
 import typer
 
 from microbot.common import (JSON_HELP, VESSEL_HELP, check_writable_file, command, emit, fail, out,
                              parse_vector)
-from microbot.scenes import at_scale_summary, build_world, scale_of, scene_with_overrides
-from planner.geometry.blocks import expected_cells
+from microbot.scenes import at_scale_summary, build_world, scene_with_overrides
+from planner.geometry.blocks import at_scale, expected_cells
 from planner.geometry.placement import MAX_CELLS
-from planner.geometry.rbc import Cells
+from planner.geometry.vessel import Vessel
 
 
 @command
@@ -46,19 +45,19 @@ def scene(
     if corner is not None and not all(a < b for a, b in zip(corner[:3], corner[3:])):
         fail(f"--box: each of X0,Y0,Z0 must be below X1,Y1,Z1, got {box!r}")
     result = {"kind": spec.vessel.kind, "vessel_description": spec.vessel.describe()}
-    large = scale_of(spec)
-    if large is not None and (corner is not None or expected_cells(large, spec.rbc) > MAX_CELLS):
+    vessel_built = Vessel(spec.vessel)  # once: building a big network or mesh takes seconds
+    if at_scale(vessel_built, spec.rbc) and (
+            corner is not None or expected_cells(vessel_built, spec.rbc) > MAX_CELLS):
         if export is not None:
             fail("--export: exports the whole scene; a vessel at scale is exported only where "
                  f"its cells number at most {MAX_CELLS:,}, and not with --box")
-        result.update(at_scale_summary(spec, large, corner, as_json))
+        result.update(at_scale_summary(spec, vessel_built, corner, as_json))
         emit(result, as_json, _render)
         return
-    world = build_world(spec, as_json)
+    world = build_world(spec, as_json, vessel_built)
     cells = world.cells
     if corner is not None:
-        inside = np.all((cells.centers >= corner[:3]) & (cells.centers <= corner[3:]), axis=1)
-        cells = Cells(cells.centers[inside], cells.axes[inside], cells.scales[inside])
+        cells = cells.in_box(corner[:3], corner[3:])
     result.update({
         "vessel_volume": world.vessel.volume if not world.vessel.is_free else None,
         "volume_fraction": world.volume_fraction,

@@ -31,11 +31,11 @@ import numpy as np
 
 from planner.config import RbcSpec
 from planner.geometry.block_kernels import accept_candidates, empty_kept
-from planner.geometry.placement import (CELL_GAP, KEEP_CLEAR_MARGIN, cell_surfaces,
-                                        inside_cell, random_unit_vectors)
+from planner.geometry.placement import (CELL_GAP, KEEP_CLEAR_MARGIN, RIM_PROBE, TEMPLATE,
+                                        cell_surfaces, inside_cell, mean_cell_volume,
+                                        random_unit_vectors)
 from planner.geometry.rbc import (RADIUS_PER_SCALE, RIM_HALF_THICKNESS_PER_SCALE, ROBOT_CLEARANCE,
-                                  Cells, bounding_radius, cell_volume, orthonormal_basis,
-                                  surface_template)
+                                  Cells, bounding_radius, cell_volume, orthonormal_basis)
 from planner.geometry.vessel import Vessel
 
 #: Edge of a placement block, a (about eight cell diameters).
@@ -46,11 +46,6 @@ VOLUME_STEP = 2.0
 #: global layer needs them, and the lattice follows the route (about the 10 M lattice nodes
 #: the full lattice handled in seconds and under a gigabyte at h = 1 a).
 AT_SCALE_VOLUME = 1.0e7
-#: The surface points of the overlap test: placement's template (~1 000 points at scale 1).
-TEMPLATE = surface_template(n_angle=64, n_radial=12, n_height=5)
-#: The template's two rim edges (h = ±1.3 s at the rim's 4 s), tested before the rest.
-RIM = np.flatnonzero((np.abs(np.abs(TEMPLATE[:, 2]) - RIM_HALF_THICKNESS_PER_SCALE) < 1e-12)
-                     & (np.hypot(TEMPLATE[:, 0], TEMPLATE[:, 1]) > RADIUS_PER_SCALE - 1e-9))
 #: Candidates drawn per batch, and the misses in a row after which a block stops short.
 BATCH = 64
 MAX_MISSES = 600
@@ -58,9 +53,7 @@ MAX_MISSES = 600
 
 def expected_cells(vessel: Vessel, rbc: RbcSpec) -> int:
     """The number of cells the scene's fraction asks for in the whole vessel."""
-    lo_s, hi_s = rbc.scale
-    mean = float(cell_volume(np.linspace(lo_s, hi_s, 101)).mean())
-    return int(round(rbc.volume_fraction * vessel.volume / mean))
+    return int(round(rbc.volume_fraction * vessel.volume / mean_cell_volume(rbc.scale)))
 
 
 def whole_vessel_blocks(vessel: Vessel) -> np.ndarray:
@@ -177,7 +170,7 @@ def block_cells(vessel: Vessel, rbc: RbcSpec, block,
             surf = cell_surfaces(c[shallow], axis[shallow], s[shallow])
             # The rim's edges first: a cell that pokes out of the vessel nearly always does
             # so there, and they are an eighth of the points.
-            inside = vessel.inside(surf[:, RIM]).all(axis=1)
+            inside = vessel.inside(surf[:, RIM_PROBE]).all(axis=1)
             full = np.flatnonzero(inside)
             inside[full] = vessel.inside(surf[full]).all(axis=1)
             ok[shallow] = inside

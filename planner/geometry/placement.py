@@ -54,17 +54,22 @@ MAX_CELLS = 50_000
 #: Extra margin around each keep-clear robot position beyond the inflated shape, a.
 KEEP_CLEAR_MARGIN = 1.0
 
-_TEMPLATE = surface_template(n_angle=64, n_radial=12, n_height=5)
+TEMPLATE = surface_template(n_angle=64, n_radial=12, n_height=5)
 #: Farthest template point from the cell's centre per unit scale (4.2: the rim's edge).
-_TEMPLATE_REACH = float(np.linalg.norm(_TEMPLATE, axis=1).max())
+_TEMPLATE_REACH = float(np.linalg.norm(TEMPLATE, axis=1).max())
 #: The template's two rim edges (rings at h = ±1.3 s): a candidate that pokes out of the
 #: vessel nearly always does so there, so these are tested before the other ~1 000 points.
-_PROBE = np.flatnonzero(
-    (np.abs(np.abs(_TEMPLATE[:, 2]) - RIM_HALF_THICKNESS_PER_SCALE) < 1e-12)
-    & (np.hypot(_TEMPLATE[:, 0], _TEMPLATE[:, 1]) > RADIUS_PER_SCALE - 1e-9))
+RIM_PROBE = np.flatnonzero(
+    (np.abs(np.abs(TEMPLATE[:, 2]) - RIM_HALF_THICKNESS_PER_SCALE) < 1e-12)
+    & (np.hypot(TEMPLATE[:, 0], TEMPLATE[:, 1]) > RADIUS_PER_SCALE - 1e-9))
 #: Slack of the geometric certificates below, a: far above the rounding of the tests they
 #: stand in for (~1e-13 a), far below any distance that matters.
 _CERTAIN = 1e-6
+
+
+def mean_cell_volume(scale: tuple) -> float:
+    """Mean volume of a cell whose scale is uniform in ``scale`` (lo, hi), a³."""
+    return float(cell_volume(np.linspace(scale[0], scale[1], 101)).mean())
 
 
 def random_unit_vectors(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -79,7 +84,7 @@ def cell_surfaces(centers, axes, scales) -> np.ndarray:
     rot = np.stack([u, v, axes], axis=2)  # (M, 3, 3), columns are the cell frame
     # A batched matmul, not einsum: the same (M, K, 3) products, ~5x faster (einsum runs its
     # own unoptimised loop here; it was a third of a placement's time).
-    out = np.matmul(_TEMPLATE, rot.transpose(0, 2, 1))
+    out = np.matmul(TEMPLATE, rot.transpose(0, 2, 1))
     out *= scales[:, None, None]  # in place: a second ~1 MB array costs its page faults
     # + centers[:, None], one coordinate at a time: the same sums, but numpy broadcasts a
     # (M, 1, 3) operand over (M, K, 3) in inner loops three elements long (1.6 ms a batch,
@@ -141,7 +146,7 @@ def place_cells(
     box_lo, box_hi = vessel.bounds()
     clear = None if keep_clear is None else np.asarray(keep_clear, dtype=float).reshape(-1, 3)
 
-    mean_volume = float(cell_volume(np.linspace(lo_s, hi_s, 101)).mean())
+    mean_volume = mean_cell_volume(rbc.scale)
     if target / mean_volume > MAX_CELLS:
         raise PlacementError(
             f"rbc.volume_fraction: this vessel would need ~{target / mean_volume:,.0f} cells, "
@@ -294,7 +299,7 @@ def _hits(surface, center, axis, scale) -> bool:
     """``inside_cell(surface, center, axis, scale, CELL_GAP).any()`` for a cell's template
     points ``surface`` (K, 3): its rim edges first, where 98 % of the hits of a placement show
     (data/curved.yaml), then all of them (the same per-point answers either way)."""
-    return bool(inside_cell(surface[_PROBE], center, axis, scale, CELL_GAP).any()
+    return bool(inside_cell(surface[RIM_PROBE], center, axis, scale, CELL_GAP).any()
                 or inside_cell(surface, center, axis, scale, CELL_GAP).any())
 
 
@@ -320,13 +325,13 @@ def _surface_inside(vessel: Vessel, surf, centers, scales) -> np.ndarray:
 
     A candidate whose centre lies deeper in the vessel than its surface can reach
     (:func:`_deep_inside`) needs no point test; the others test their rim edges first
-    (:data:`_PROBE`), and only those with all of these inside test every point. Each point's
+    (:data:`RIM_PROBE`), and only those with all of these inside test every point. Each point's
     answer is the same whatever is tested with it (the tests go point by point).
     """
     out = _deep_inside(vessel, centers, _TEMPLATE_REACH * scales)
     rest = np.flatnonzero(~out)
     if rest.size:
-        rest = rest[vessel.inside(surf[rest][:, _PROBE]).all(axis=1)]
+        rest = rest[vessel.inside(surf[rest][:, RIM_PROBE]).all(axis=1)]
     if rest.size:
         out[rest] = vessel.inside(surf[rest]).all(axis=1)
     return out

@@ -131,6 +131,11 @@ class Cells:
         """Volume of each cell, a³, shape (M,)."""
         return cell_volume(self.scales)
 
+    def in_box(self, lo, hi) -> "Cells":
+        """The cells whose centres lie in the box ``[lo, hi]`` (two (3,) corners, a)."""
+        keep = np.all((self.centers >= np.asarray(lo)) & (self.centers <= np.asarray(hi)), axis=1)
+        return Cells(self.centers[keep], self.axes[keep], self.scales[keep])
+
     def contains(self, points: np.ndarray, inflate: bool = False) -> np.ndarray:
         """Reference (brute-force) test: which points lie in any cell.
 

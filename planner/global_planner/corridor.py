@@ -122,7 +122,13 @@ def route_volume(vessel: Vessel, route: Route) -> float:
 
 def corridor_fits(vessel: Vessel, route: Route, spacing: float = 1.0) -> bool:
     """Whether the route's corridor fits :data:`LATTICE_BUDGET` (else: windows)."""
-    return BYTES_PER_NODE * 1.2 * route_volume(vessel, route) / spacing**3 <= LATTICE_BUDGET
+    return corridor_bytes(route_volume(vessel, route), spacing) <= LATTICE_BUDGET
+
+
+def corridor_bytes(lumen_volume: float, spacing: float = 1.0) -> float:
+    """Bytes a corridor over ``lumen_volume`` a³ of lumen needs, estimated before building:
+    its blocks hold up to ~1.2 × the lumen's nodes (the other segments' near junctions)."""
+    return BYTES_PER_NODE * 1.2 * lumen_volume / spacing**3
 
 
 def corridor_boxes(vessel: Vessel, route: Route) -> np.ndarray:
@@ -159,7 +165,7 @@ def corridor_lattice(world: World, boxes: np.ndarray, lumen_volume: float,
     hi = boxes[:, 1].max(axis=0)
     shape = tuple(int(k) for k in np.floor((hi - lo) / spacing + 1e-9).astype(np.int64) + 1)
     volume = float(lumen_volume)
-    need = BYTES_PER_NODE * volume / spacing**3
+    need = corridor_bytes(volume, spacing)
     if need > LATTICE_BUDGET:
         raise PlanningError(
             f"the route's corridor (~{volume / spacing**3:,.0f} lattice nodes) would need "
