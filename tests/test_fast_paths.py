@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from planner.geometry.world import World
 from planner.global_planner import sparse_grid
 from planner.global_planner.lattice import lattice_box, part_boxes
 
+DATA = Path(__file__).resolve().parents[1] / "data"
 CURVED = VesselSpec("curved", length=300, k1=0.05, k2=0.02, r0=10, r1=15, r_avg=25)
 
 
@@ -66,7 +68,13 @@ def test_the_lattice_test_inlined_and_called_agree(scene):
     assert np.array_equal(inlined, sparse_grid._blocks_called(*args))
 
 
-@pytest.mark.parametrize("spec", [CURVED, VesselSpec("straight", radius=12, length=80)])
+@pytest.mark.parametrize("spec", [
+    CURVED, VesselSpec("straight", radius=12, length=80),
+    # the compiled test that stops at a row's first point outside (networks, meshes, volumes)
+    parse_scene({"vessel": {"kind": "tree", "generations": 3, "root_radius": 20}}).vessel,
+    parse_scene({"vessel": {"kind": "mesh", "file": "bifurcation.stl"}},
+                base=DATA).vessel,
+])
 def test_surface_inside_is_the_full_test(spec, rng):
     v = Vessel(spec)
     lo, hi = v.bounds()

@@ -46,6 +46,15 @@ def test_plan_fields_and_summary():
     assert np.allclose(plan.lattice.positions(plan.target_node), plan.lattice_path[-1])
 
 
+def test_plan_search_stops_at_the_target_with_the_whole_search_path():
+    plan = plan_global(crowded(), [0, 0, 1], [0, 0, 30], guide=False)
+    whole = plan.planner.field(plan.start_node)  # not cached by the plan: a whole search
+    assert whole.target is None and whole.limit is None
+    nodes = whole.path_from_source(plan.target_node)
+    assert np.array_equal(plan.lattice.positions(nodes), plan.lattice_path)
+    assert plan.lattice_length == whole.distance(plan.target_node)
+
+
 def test_networkx_backend_gives_the_same_plan():
     world = crowded()
     a = plan_global(world, [0, 0, 1], [0, 0, 59], guide=False)

@@ -62,6 +62,8 @@ _TEMPLATE_REACH = float(np.linalg.norm(TEMPLATE, axis=1).max())
 RIM_PROBE = np.flatnonzero(
     (np.abs(np.abs(TEMPLATE[:, 2]) - RIM_HALF_THICKNESS_PER_SCALE) < 1e-12)
     & (np.hypot(TEMPLATE[:, 0], TEMPLATE[:, 1]) > RADIUS_PER_SCALE - 1e-9))
+#: Every template point, the rim edges first (compiled tests that stop at the first point out).
+_RIM_FIRST = np.concatenate([RIM_PROBE, np.setdiff1d(np.arange(len(TEMPLATE)), RIM_PROBE)])
 #: Slack of the geometric certificates below, a: far above the rounding of the tests they
 #: stand in for (~1e-13 a), far below any distance that matters.
 _CERTAIN = 1e-6
@@ -323,11 +325,15 @@ def _surface_inside(vessel: Vessel, surf, centers, scales) -> np.ndarray:
     """``vessel.inside(surf).all(axis=1)`` for candidates' surface points ``surf`` (M, K, 3),
     bit for bit, at a fraction of the cost.
 
-    A candidate whose centre lies deeper in the vessel than its surface can reach
+    A network, tree, mesh or volume runs one compiled test per candidate that stops at its
+    first point outside, rim edges first (:meth:`Vessel.rows_inside`). In a straight or curved
+    vessel a candidate whose centre lies deeper than its surface can reach
     (:func:`_deep_inside`) needs no point test; the others test their rim edges first
     (:data:`RIM_PROBE`), and only those with all of these inside test every point. Each point's
     answer is the same whatever is tested with it (the tests go point by point).
     """
+    if not vessel.has_axis:
+        return vessel.rows_inside(surf, _RIM_FIRST)
     out = _deep_inside(vessel, centers, _TEMPLATE_REACH * scales)
     rest = np.flatnonzero(~out)
     if rest.size:
@@ -339,14 +345,12 @@ def _surface_inside(vessel: Vessel, surf, centers, scales) -> np.ndarray:
 
 def _deep_inside(vessel: Vessel, centers, reach) -> np.ndarray:
     """True where every point within ``reach`` (M,) of ``centers`` (M, 3) lies inside a
-    straight or curved vessel (all False for the other kinds).
+    straight or curved vessel.
 
     ``R_c(z) - d`` is :meth:`Vessel.section_lipschitz`-Lipschitz, so where it exceeds that
     constant times the reach at the centre (and both ends are farther than the reach) it is
     positive on the whole ball.
     """
-    if not vessel.has_axis:
-        return np.zeros(len(centers), dtype=bool)
     z = centers[:, 2]
     wall = vessel.section_radius(z) - vessel.axis_distance(centers)
     return ((wall > vessel.section_lipschitz() * reach + _CERTAIN)

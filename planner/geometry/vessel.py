@@ -281,10 +281,11 @@ class Vessel:
         if self.is_free:
             return np.ones(points.shape[:-1], dtype=bool)
         if not self.has_axis:
-            pts = np.ascontiguousarray(points.reshape(-1, 3))
+            # Rows of one point: the same compiled test as rows_inside (one kernel to compile).
+            pts = np.ascontiguousarray(points.reshape(-1, 1, 3))
             out = np.empty(len(pts), dtype=np.bool_)
             with kernels.threads_for(len(pts)):
-                _inside_points(self.kernel_params(), pts, float(clearance), out)
+                _rows_inside(self.kernel_params(), pts, _ONE_POINT, float(clearance), out)
             return out.reshape(points.shape[:-1])
         z = points[..., 2]
         d = self.axis_distance(points)
@@ -293,6 +294,23 @@ class Vessel:
             & (z >= clearance)
             & (z <= self.spec.length - clearance)
         )
+
+    def rows_inside(self, points: np.ndarray, order: np.ndarray) -> np.ndarray:
+        """Whether every point of each row of ``points`` (M, K, 3) lies inside the vessel
+        (clearance 0), shape (M,): ``inside(points).all(axis=1)`` to the bit, for a network,
+        tree, mesh or volume. Each row stops at its first point outside, testing the points
+        in ``order`` (K,) (likeliest outside first)."""
+        pts = np.ascontiguousarray(points, dtype=float)
+        out = np.empty(len(pts), dtype=np.bool_)
+        if not len(pts):
+            return out
+        if self.has_axis or self.is_free:
+            return self.inside(pts).all(axis=1)
+        # Rows that pass test every point, rows that fail stop early: ~16 points a row.
+        with kernels.threads_for(pts.shape[0] * 16):
+            _rows_inside(self.kernel_params(), pts, np.asarray(order, dtype=np.int64), 0.0,
+                         out)
+        return out
 
     # --- sizes --------------------------------------------------------------------------------
 
@@ -391,11 +409,22 @@ def lumen_reason(vessel: Vessel, point) -> Optional[str]:
     return f"closer than {ROBOT_CLEARANCE:g} a (the robot radius) to the vessel wall"
 
 
+#: The order of a one-point row (:meth:`Vessel.inside` through :func:`_rows_inside`).
+_ONE_POINT = np.zeros(1, dtype=np.int64)
+
+
 @njit(cache=True, parallel=True)
-def _inside_points(vessel, points, clearance, out):
-    for p in prange(points.shape[0]):
-        out[p] = kernels.inside_vessel(vessel, points[p, 0], points[p, 1], points[p, 2],
-                                       clearance)
+def _rows_inside(vessel, points, order, clearance, out):
+    """out[m]: every point of row m of ``points`` (M, K, 3) at least ``clearance`` inside,
+    tested in ``order`` up to the first that is not."""
+    for m in prange(points.shape[0]):
+        ok = True
+        for k in order:
+            if not kernels.inside_vessel(vessel, points[m, k, 0], points[m, k, 1],
+                                         points[m, k, 2], clearance):
+                ok = False
+                break
+        out[m] = ok
 
 
 @njit(cache=True, parallel=True)

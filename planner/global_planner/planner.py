@@ -310,7 +310,14 @@ class GlobalPlanner:
         t_snap = self.snap(target, "target")
         s_snap = self.snap(start, "start")
         t0 = time.perf_counter()
-        f = self.field(s_snap.node)
+        f = self._fields.get(s_snap.node)
+        if f is None and self.backend == "grid":
+            # Only the path to the target is needed: a search that stops once the target is
+            # settled gives that path to the bit. It is not cached: other callers (the survey,
+            # the re-planner) need whole fields.
+            f = distance_field(self.lattice, s_snap.node, "grid", target=t_snap.node)
+        elif f is None:
+            f = self.field(s_snap.node)
         if not f.reachable(t_snap.node):
             raise PlanningError(
                 f"target {_fmt(t_snap.point)} cannot be reached from start "
