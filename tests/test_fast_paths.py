@@ -111,3 +111,90 @@ def test_overlaps_near_is_overlaps_any(rng):
         assert got == want
         answers.append(want)
     assert 0 < sum(answers) < len(answers)
+
+
+def _reference_seen(look, free, ends):
+    """Look's segment test as numpy defines it (its occupancy at every sample point)."""
+    pts = ends[:, :, None, :] * look.fractions[None, None, :, None]
+    return (look.occupancy(~free, pts) <= 0.5).all(axis=-1)
+
+
+def _reference_way(look, free):
+    """The sparse-matrix Dijkstra the compiled one replaced: ways and predecessors (local)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    from planner.geometry.neighbours import neighbour_offsets
+
+    w = look.width
+    idx = np.arange(w ** 3).reshape(w, w, w)
+    src, dst, length = [], [], []
+    for (di, dj, dk), l in zip(neighbour_offsets(), look.neighbour_lengths):
+        a = idx[max(0, -di):w - max(0, di), max(0, -dj):w - max(0, dj),
+                max(0, -dk):w - max(0, dk)].ravel()
+        b = idx[max(0, di):w + min(0, di), max(0, dj):w + min(0, dj),
+                max(0, dk):w + min(0, dk)].ravel()
+        src.append(a), dst.append(b), length.append(np.full(a.size, l))
+    src, dst, length = map(np.concatenate, (src, dst, length))
+    k, n = len(free), w ** 3
+    keep = free[:, src] & free[:, dst]
+    base = (np.arange(k) * n)[:, None]
+    graph = csr_matrix((np.broadcast_to(length, keep.shape)[keep],
+                        ((base + src)[keep], (base + dst)[keep])), shape=(k * n,) * 2)
+    way, pred = dijkstra(graph, directed=True, indices=base[:, 0] + look.centre_voxel,
+                         min_only=True, return_predecessors=True)[:2]
+    pred = np.where(pred >= 0, pred - np.repeat(base[:, 0], n), pred)
+    return way.reshape(k, n), pred.reshape(k, n)
+
+
+def test_stage_a_kernels_are_the_numpy_and_sparse_definitions(rng):
+    from planner.local.look import Look
+    from planner.local.look_kernels import voxel_dijkstra
+
+    look = Look(11, 2.5, detour=True)
+    # Images of a few cells' worth of occupied voxels, some dense enough to seal the robot in.
+    free = rng.random((400, 11 ** 3)) > rng.uniform(0.05, 0.5, (400, 1))
+    free[:40, look.centre_voxel] = False  # the robot's own voxel occupied
+    ends = rng.uniform(-14, 14, (400, 7, 3))
+    got = look.seen(free, ends)
+    assert 0 < got.mean() < 1
+    assert np.array_equal(got, _reference_seen(look, free, ends))
+    way = np.empty(free.shape)
+    pred = np.empty(free.shape, dtype=np.int64)
+    voxel_dijkstra(free, look.centre_voxel, 11, look.neighbours, look.neighbour_lengths,
+                   way, pred)
+    want_way, want_pred = _reference_way(look, free)
+    assert np.array_equal(way, want_way) and np.array_equal(pred, want_pred)
+
+
+def test_stage_a_sub_goals_are_those_of_the_numpy_definitions(rng):
+    from planner.local.look import Look
+
+    look = Look(11, 2.5, detour=True)
+    k = 300
+    free = rng.random((k, 11 ** 3)) > rng.uniform(0.05, 0.45, (k, 1))
+    goal = rng.uniform(-13, 13, (k, 3))
+    way, pred = _reference_way(look, free)
+    rest = np.linalg.norm(goal[:, None, :] - look.offsets[None], axis=-1)
+    cost = np.where(look.boundary[None] | (rest < look.pixel), way + rest, np.inf)
+    best = np.argmin(cost, axis=1)
+    routes, node = [best], best
+    for _ in range(11 ** 3):  # the lockstep walk the compiled one replaced
+        prev = pred[np.arange(k), node]
+        node = np.where(prev >= 0, prev, node)
+        if np.all(prev < 0):
+            break
+        routes.append(node)
+    route = np.stack(routes, axis=1)
+    ends = look.offsets[route]
+    seen = _reference_seen(look, free, ends)
+    moved = route != look.centre_voxel
+    first = np.where(moved.any(axis=1), moved.shape[1] - 1 - np.argmax(moved[:, ::-1], axis=1),
+                     moved.shape[1] - 1)
+    seen[np.arange(k), first] = True
+    want = ends[np.arange(k), np.argmax(seen, axis=1)]
+    got, stay = look.route_ends(free, goal)
+    assert np.array_equal(got, want)
+    assert np.array_equal(stay, (np.linalg.norm(want, axis=1) < 1e-9)
+                          | ~np.isfinite(cost[np.arange(k), best]))
+    assert 0 < stay.mean() < 0.5

@@ -26,6 +26,9 @@ looks again, with no world at hand. For every robot it
    straight line (the same test as step 1; the route's first voxel at least, a step of the
    graph), so the robot flies the route's first leg as straight as the image allows. Without the detour the sub-goal is the proxy.
 
+Both the segment test and the Dijkstra run compiled (:mod:`planner.local.look_kernels`), with
+the answers of the numpy definition of :meth:`Look.occupancy` and of scipy's Dijkstra.
+
 "Sees" is at the image's resolution: a segment whose voxels are all free may still graze an
 inflated cell between voxel centres; the steering law bends round that. Segments are sampled
 at a quarter voxel up to the reach (the way to the proxy); those to the image's corners, up to
@@ -39,27 +42,9 @@ the reach, the rest |proxy − v| is taken to the clipped proxy, which the goal 
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
-
 from planner.geometry.neighbours import neighbour_offsets, offset_lengths
+from planner.local.look_kernels import segments_seen, voxel_dijkstra, walk_back
 from planner.local.repulsion import voxel_offsets
-
-
-def _neighbour_template(width: int, pixel: float):
-    """Edges of the W³ voxel lattice, 26 neighbours: (src, dst, length a), each (E,)."""
-    idx = np.arange(width ** 3).reshape(width, width, width)
-    offsets = neighbour_offsets()
-    src, dst = [], []
-    for di, dj, dk in offsets:  # 26 slices, once per Look
-        a = idx[max(0, -di):width - max(0, di), max(0, -dj):width - max(0, dj),
-                max(0, -dk):width - max(0, dk)]
-        b = idx[max(0, di):width + min(0, di), max(0, dj):width + min(0, dj),
-                max(0, dk):width + min(0, dk)]
-        src.append(a.ravel())
-        dst.append(b.ravel())
-    length = np.repeat(offset_lengths(offsets, pixel), [len(s) for s in src])
-    return np.concatenate(src), np.concatenate(dst), length
 
 
 class Look:
@@ -85,7 +70,8 @@ class Look:
         self.centre_voxel = (half * self.width + half) * self.width + half
         # Voxel centre offsets in the image frame (p, e1, e2), a, shape (W³, 3).
         self.offsets = voxel_offsets(self.width, self.pixel).reshape(-1, 3)
-        self.src, self.dst, self.length = _neighbour_template(self.width, self.pixel)
+        self.neighbours = np.ascontiguousarray(neighbour_offsets(), dtype=np.int64)
+        self.neighbour_lengths = offset_lengths(self.neighbours, self.pixel)
         ijk = np.abs(np.arange(self.width) - half)
         i, j, k = np.meshgrid(ijk, ijk, ijk, indexing="ij")
         self.boundary = (np.maximum(np.maximum(i, j), k) == half).reshape(-1)
@@ -138,8 +124,13 @@ class Look:
             No point of a segment (sampled at a quarter voxel) has an :meth:`occupancy` above
             one half.
         """
-        pts = ends[:, :, None, :] * self.fractions[None, None, :, None]
-        return (self.occupancy(~free, pts) <= 0.5).all(axis=-1)
+        ends = np.ascontiguousarray(ends, dtype=np.float64)
+        out = np.empty(ends.shape[:2], dtype=np.bool_)
+        # (self.occupancy(~free, ends[:, :, None] * fractions[:, None]) <= 0.5).all(-1),
+        # compiled: it stops at a segment's first point above one half.
+        segments_seen(np.ascontiguousarray(~free), ends, self.fractions, self.pixel,
+                      self.width, out)
+        return out
 
     def __call__(self, images: np.ndarray, goals: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -199,15 +190,10 @@ class Look:
         """
         k = len(free)
         n_vox = self.width ** 3
-        keep = free[:, self.src] & free[:, self.dst]
-        base = (np.arange(k) * n_vox)[:, None]
-        src = (base + self.src[None])[keep]
-        dst = (base + self.dst[None])[keep]
-        weight = np.broadcast_to(self.length, keep.shape)[keep]
-        graph = csr_matrix((weight, (src, dst)), shape=(k * n_vox,) * 2)
-        way, pred = dijkstra(graph, directed=True, indices=base[:, 0] + self.centre_voxel,
-                             min_only=True, return_predecessors=True)[:2]
-        way = way.reshape(k, n_vox)
+        way = np.empty((k, n_vox))
+        pred = np.empty((k, n_vox), dtype=np.int64)
+        voxel_dijkstra(np.ascontiguousarray(free), self.centre_voxel, self.width,
+                       self.neighbours, self.neighbour_lengths, way, pred)
         rest = np.linalg.norm(goal_local[:, None, :] - self.offsets[None], axis=-1)
         # Candidates: where the image ends (the rest beyond it is unknown, taken as open) and
         # beside the proxy; a voxel short of a cell on the straight line would tie with the
@@ -215,16 +201,7 @@ class Look:
         cost = np.where(self.boundary[None] | (rest < self.pixel), way + rest, np.inf)
         best = np.argmin(cost, axis=1)
         unreachable = ~np.isfinite(cost[np.arange(k), best])
-        # Walk each route back from its best voxel to the robot, all robots in lockstep.
-        routes = [best + base[:, 0]]
-        node = routes[0]
-        for _ in range(n_vox):
-            prev = pred[node]
-            node = np.where(prev >= 0, prev, node)
-            if np.all(prev < 0):
-                break
-            routes.append(node)
-        route = np.stack(routes, axis=1) - base  # (k, L) flat voxels, best first
+        route = walk_back(pred, best)  # (k, L) flat voxels, best first
         ends = self.offsets[route]  # (k, L, 3)
         seen = self.seen(free, ends)
         # The route's first step is an edge of the free-voxel graph: taken even where the
