@@ -155,16 +155,26 @@ def test_a_long_vessel_flies_through_lattice_windows(cli, tmp_path):
     path.write_text("vessel: {kind: straight, radius: 12, length: 1400}\n"
                     "rbc: {volume_fraction: 0.05, seed: 2}\n")
     res = cli("plan", "--vessel", str(path), "--controller", "greedy", "--global-mode",
-              "window", "--max-steps", "2000", "--json")
+              "window", "--max-steps", "2000", "--out", str(tmp_path / "o"), "--json")
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)
     assert out["global"]["mode"] == "window" and out["global"]["windows"] >= 3
     assert out["reached"] and out["final_distance"] <= 2.0
     # The stitched path is about the vessel's length between the endpoints (1398 a).
     assert 1398.0 - 1e-6 <= out["path_length"] < 1398.0 * 1.02
-    refused = cli("plan", "--vessel", str(path), "--global-mode", "window", "--out",
-                  str(tmp_path / "o"))
-    assert refused.exit_code == 2 and "--out" in refused.stderr
+    # The files: the flight, and the stitched path running the vessel's length, window by
+    # window (the pictures show the vessel without the cells, as stderr says).
+    assert "without its cells" in res.stderr
+    assert set(out["outputs"]) >= {"trajectory", "path", "summary", "picture", "view"}
+    rows = np.loadtxt(out["outputs"]["trajectory"], delimiter=",", skiprows=1, usecols=(2, 3, 4))
+    assert len(rows) == out["steps"] + 1
+    with open(out["outputs"]["path"]) as fh:
+        shortest = np.array([[float(v) for v in line.split(",")[2:5]] for line in fh
+                             if line.startswith("shortest")])
+    arc = np.linalg.norm(np.diff(shortest, axis=0), axis=1).sum()
+    assert arc == pytest.approx(out["path_length"], rel=0.01)
+    assert shortest[0, 2] < 5.0 and shortest[-1, 2] > 1395.0
+    assert np.all(np.diff(shortest[:, 2]) > -1.0)  # windows follow one another, no doubling back
 
 
 def test_the_route_polyline_measures_and_boxes_the_axis():

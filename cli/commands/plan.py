@@ -13,7 +13,7 @@ from microbot.common import (CONTROLLER_OPTION, FLOW_KNOWLEDGE_OPTION, GLOBAL_MA
                              LOOKAHEAD_OPTION, MODEL_OPTION, MOVIE_OPTION,
                              PROXY_OPTION, REPLAN_EVERY_OPTION, SEED_OPTION, SPACING_OPTION,
                              VESSEL_HELP, check_flight, check_writable_dir, command, emit, fail,
-                             loop_config, out, parse_vector, progress)
+                             loop_config, out, parse_vector, progress, report_error)
 from microbot.scenes import (build_for_route, global_summary, layout_endpoints, route_planner,
                              scene_with_overrides, warn_unverified)
 
@@ -72,9 +72,6 @@ def plan(
 
         policy = load_policy(model)  # before any slow work: a bad model fails fast
     setup = build_for_route(spec, as_json, global_mode)
-    if setup.mode == "window" and out_dir is not None:
-        fail("--out: a run through lattice windows (a vessel at scale, docs/method.md §6) "
-             "writes no files yet; use --json")
     world = setup.world
     if world is None:  # windows: check the target among its own blocks' cells, before flying
         from planner.global_planner.windows import target_world
@@ -113,6 +110,17 @@ def plan(
     if out_dir is not None:
         from planner.io.outputs import write_run_outputs
 
+        if setup.mode == "window":
+            # Cells were made window by window and let go behind the robot: the files hold
+            # the stitched paths and the flight, the pictures the vessel without its cells.
+            from planner.geometry.world import World
+            from planner.horizon.flight import stitched_result
+
+            result = stitched_result(result, facts, spec.target)
+            world = World.build(setup.vessel)
+            report_error("--out: a run through lattice windows: path.csv holds the stitched "
+                         "paths (no guide), and the pictures show the vessel without its "
+                         "cells", label="note")
         outputs = write_run_outputs(out_dir, world, result, summary, spec.robot.v_sp,
                                     movie=movie)
     emit({**summary, "outputs": outputs}, as_json, _render)

@@ -75,15 +75,26 @@ class RoutePolyline:
         s = float(np.clip(s, 0.0, self.length))
         return np.array([np.interp(s, self.arc, self.points[:, d]) for d in range(3)])
 
-    def arc_of(self, point) -> float:
-        """Arc length of the route point nearest ``point`` (3,), a."""
+    def _nearest(self, point) -> tuple[int, float, np.ndarray]:
+        """(segment k, fraction t along it, the point (3,)) of the route nearest ``point``."""
         p = np.asarray(point, dtype=float)
         a, b = self.points[:-1], self.points[1:]
         d = b - a
         t = np.clip(((p - a) * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-300), 0, 1)
         foot = a + t[:, None] * d
         k = int(np.argmin(np.linalg.norm(foot - p, axis=1)))
-        return float(self.arc[k] + t[k] * (self.arc[k + 1] - self.arc[k]))
+        return k, float(t[k]), foot[k]
+
+    def arc_of(self, point) -> float:
+        """Arc length of the route point nearest ``point`` (3,), a."""
+        k, t, _ = self._nearest(point)
+        return float(self.arc[k] + t * (self.arc[k + 1] - self.arc[k]))
+
+    def until(self, point) -> np.ndarray:
+        """The route's points from its start to its point nearest ``point`` (3,), that point
+        last, (K, 3), a."""
+        k, _, foot = self._nearest(point)
+        return np.concatenate([self.points[:k + 1], foot[None]])
 
     def boxes(self, s0: float, s1: float, half_width: float) -> np.ndarray:
         """Boxes (K, 2, 3), a, holding the tube of half-width ``min(radius, half_width)`` about

@@ -15,6 +15,7 @@ window's to the target). Lengths in a.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable, Optional
 
 import numpy as np
@@ -39,7 +40,8 @@ def run_windowed(vessel, scene, route: RoutePolyline, controller: str = "policy"
         window's plan, ``path_length`` the stitched path's.
     facts : dict
         ``windows``, ``nodes`` (the largest window's), ``volume_fraction`` (of the blocks
-        made).
+        made), ``path`` and ``lattice_path`` (K, 3), a: the stitched smoothed and lattice
+        paths, each window's up to its point nearest the handover.
 
     Raises
     ------
@@ -56,6 +58,7 @@ def run_windowed(vessel, scene, route: RoutePolyline, controller: str = "policy"
     position = np.asarray(scene.start, dtype=float)
     length = lattice_length = 0.0
     arrived = None
+    pieces, lattice_pieces = [], []  # the stitched paths, window by window
     while True:
         window = builder.build(position)
         if on_window is not None:
@@ -80,9 +83,15 @@ def run_windowed(vessel, scene, route: RoutePolyline, controller: str = "policy"
         if window.final or arrived is None:
             length += float(plan.length)
             lattice_length += float(plan.lattice_length)
+            pieces.append(plan.path)
+            lattice_pieces.append(plan.lattice_path)
             break
         # The window's path up to its point nearest where the robot hands over.
-        part = RoutePolyline.of(plan.path, np.zeros(len(plan.path))).arc_of(flight.position)
+        own = RoutePolyline.of(plan.path, np.zeros(len(plan.path)))
+        part = own.arc_of(flight.position)
+        pieces.append(own.until(flight.position))
+        lattice_pieces.append(RoutePolyline.of(plan.lattice_path, np.zeros(
+            len(plan.lattice_path))).until(flight.position))
         length += part
         lattice_length += part * float(plan.lattice_length) / max(float(plan.length), 1e-12)
         position = flight.believed.copy()
@@ -98,4 +107,21 @@ def run_windowed(vessel, scene, route: RoutePolyline, controller: str = "policy"
         record=flight.record, turn_per_step=flight.turn_per_step, pushes=flight.pushes,
         detour_steps=flight.detour_steps)
     return result, {"windows": builder.windows, "nodes": builder.max_nodes,
-                    "volume_fraction": builder.volume_fraction}
+                    "volume_fraction": builder.volume_fraction,
+                    "path": np.concatenate(pieces), "lattice_path": np.concatenate(lattice_pieces)}
+
+
+def stitched_result(result: RunResult, facts: dict, target) -> RunResult:
+    """``result`` of :func:`run_windowed` as one run toward ``target`` (3,): its plan's
+    shortest and lattice paths and lengths the stitched ones of ``facts``, no guide (each
+    window had its own), and the record's distances to ``target`` rather than to each
+    window's goal. What ``plan --out`` writes and draws for a run through windows."""
+    plan = dataclasses.replace(result.plan, path=facts["path"],
+                               lattice_path=facts["lattice_path"], guide=None,
+                               length=result.path_length, lattice_length=result.lattice_length)
+    record = result.record
+    if record is not None:
+        positions = np.asarray(record.position, dtype=float).reshape(-1, 3)
+        far = np.linalg.norm(positions - np.asarray(target, dtype=float), axis=1)
+        record = dataclasses.replace(record, distance=[float(d) for d in far])
+    return dataclasses.replace(result, plan=plan, record=record)
