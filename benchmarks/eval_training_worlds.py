@@ -2,8 +2,8 @@
 
 For each policy file, each world of the config gets 32 fixed tasks (12 a in the vessels, the
 occluded worlds' own 12-30 a tasks; noise on; ``planner.train.logbook.evaluate``) and the
-script prints the success rate, mean turn per step (rad) and collisions per step per world. The evaluation suites
-play no part in it.
+script prints per world the success rate, mean steps per task, mean turn per step (rad) and
+collisions per step. The evaluation suites play no part in it.
 
     .venv/bin/python benchmarks/eval_training_worlds.py --config models/train-config.yaml \\
         runs/staged/snapshots/*.safetensors
@@ -36,6 +36,7 @@ def main() -> None:
     for path in args.policies:
         rows = training_world_table(load_policy(path), cfg, args.tasks)
         print(path, " | ".join(f"{_label(r['world'])}: {r['success']:.2f} / "
+                               f"{r['steps_per_task']:.2f} steps / "
                                f"{r['turn_per_step']:.2f} rad / {r['collisions_per_step']:.2f}"
                                for r in rows), flush=True)
 

@@ -137,11 +137,12 @@ def model_card(facts: dict[str, Any], evaluations: dict[str, list[dict]] | None 
         "```yaml", yaml.safe_dump(config_changes(cfg), sort_keys=False).rstrip(), "```", "",
         f"## Training worlds ({facts['training_worlds'][0]['tasks']} fixed tasks of 12 a per "
         "world, noise on)", "",
-        "| world | success | turn per step (rad) | collisions per step |", "|---|---|---|---|",
+        "| world | success | steps per task | turn per step (rad) | collisions per step |",
+        "|---|---|---|---|---|",
     ]
     for row in facts["training_worlds"]:
-        lines.append(f"| {row['world']} | {row['success']:.0%} | {row['turn_per_step']:.2f} | "
-                     f"{row['collisions_per_step']:.2f} |")
+        lines.append(f"| {row['world']} | {row['success']:.0%} | {row['steps_per_task']:.2f} | "
+                     f"{row['turn_per_step']:.2f} | {row['collisions_per_step']:.2f} |")
     if evaluations:
         lines += ["", "## Evaluation (`microbot evaluate --json`)", "",
                   "Side by side: " + ", ".join(f"**{k}**" for k in evaluations) + ".", "",

@@ -76,7 +76,8 @@ def training_world_table(policy: Policy, cfg: TrainConfig,
     -------
     list of dict
         ``world`` (its name in the config), ``tasks``, ``success`` (fraction),
-        ``turn_per_step`` (rad) and ``collisions_per_step``, one per distinct environment of
+        ``turn_per_step`` (rad), ``collisions_per_step`` and ``steps_per_task``, one per
+        distinct environment of
         the config, in its order.
     """
     agent = Agent.for_config(replace(cfg, threads=1))
@@ -89,7 +90,8 @@ def training_world_table(policy: Policy, cfg: TrainConfig,
         result = evaluate(agent, [world], cfg, reach, per_world, EXPORT_DISTANCE)
         rows.append({"world": world.name, "tasks": per_world, "success": result["success"],
                      "turn_per_step": result["turn_per_step"],
-                     "collisions_per_step": result["collisions_per_step"]})
+                     "collisions_per_step": result["collisions_per_step"],
+                     "steps_per_task": result["steps_per_task"]})
     return rows
 
 

@@ -67,7 +67,8 @@ def evaluate(agent: Agent, worlds: Sequence[TrainingWorld], cfg: TrainConfig, re
         ``success``: fraction of tasks whose robot came within the success radius;
         ``turn_per_step``: mean angle between consecutive headings (rad) while flying;
         ``collisions_per_step``: collisions per control step while flying (a policy that
-        scrapes along a cell arrives as often as one that flies round it).
+        scrapes along a cell arrives as often as one that flies round it);
+        ``steps_per_task``: mean control steps a task took (``max_steps`` where it failed).
     """
     rng = np.random.default_rng(EVAL_SEED)
     obs = Observer.for_config(cfg)
@@ -103,7 +104,7 @@ def evaluate(agent: Agent, worlds: Sequence[TrainingWorld], cfg: TrainConfig, re
         reached += int(done.sum())
         total += per_world
     return {"success": reached / total, "turn_per_step": turned / max(flown, 1),
-            "collisions_per_step": hits / max(flown, 1)}
+            "collisions_per_step": hits / max(flown, 1), "steps_per_task": flown / max(total, 1)}
 
 
 def turn_at_zero(agent: Agent, cfg: TrainConfig, reach: float) -> float:
