@@ -85,7 +85,7 @@ def part_a(repeats: int) -> dict:
     print(f"lattice_length {plan.lattice_length:.4f} a  length {plan.length:.4f} a  "
           f"straight {plan.straight_line:.4f} a")
     print(f"build   {_stats(builds)} s")
-    print(f"query   {_stats(queries)} s  (one Dijkstra to all nodes + path)")
+    print(f"query   {_stats(queries)} s  (one Dijkstra from the start, stopped once the target is settled, + path)")
     print(f"smooth  {_stats(smooths)} s")
     print(f"guide   {_stats(guides)} s  (clearance bound at every node, weighted Dijkstra "
           "from the target, smoothing)")

@@ -116,7 +116,8 @@ def test_overlaps_near_is_overlaps_any(rng):
 def _reference_seen(look, free, ends):
     """Look's segment test as numpy defines it (its occupancy at every sample point)."""
     pts = ends[:, :, None, :] * look.fractions[None, None, :, None]
-    return (look.occupancy(~free, pts) <= 0.5).all(axis=-1)
+    with np.errstate(invalid="ignore"):  # a NaN point cast to a voxel index
+        return (look.occupancy(~free, pts) <= 0.5).all(axis=-1)
 
 
 def _reference_way(look, free):
@@ -156,7 +157,9 @@ def test_stage_a_kernels_are_the_numpy_and_sparse_definitions(rng):
     free = rng.random((400, 11 ** 3)) > rng.uniform(0.05, 0.5, (400, 1))
     free[:40, look.centre_voxel] = False  # the robot's own voxel occupied
     ends = rng.uniform(-14, 14, (400, 7, 3))
+    ends[0, 0] = np.nan  # not seen, as numpy's comparison has it
     got = look.seen(free, ends)
+    assert not got[0, 0]
     assert 0 < got.mean() < 1
     assert np.array_equal(got, _reference_seen(look, free, ends))
     way = np.empty(free.shape)

@@ -46,13 +46,23 @@ def test_plan_fields_and_summary():
     assert np.allclose(plan.lattice.positions(plan.target_node), plan.lattice_path[-1])
 
 
-def test_plan_search_stops_at_the_target_with_the_whole_search_path():
+def test_plan_search_stops_at_the_target_with_the_whole_search_path(monkeypatch):
     plan = plan_global(crowded(), [0, 0, 1], [0, 0, 30], guide=False)
-    whole = plan.planner.field(plan.start_node)  # not cached by the plan: a whole search
-    assert whole.target is None and whole.limit is None
-    nodes = whole.path_from_source(plan.target_node)
-    assert np.array_equal(plan.lattice.positions(nodes), plan.lattice_path)
-    assert plan.lattice_length == whole.distance(plan.target_node)
+    planner = plan.planner
+    calls = []
+    real = planner_module.distance_field
+    monkeypatch.setattr(planner_module, "distance_field",
+                        lambda *a, **k: calls.append(k.get("target")) or real(*a, **k))
+    nearer = planner.plan([0, 0, 1], [0, 0, 20], guide=False)  # settled by the first search
+    assert calls == []
+    farther = planner.plan([0, 0, 1], [0, 0, 55], guide=False)  # beyond it: a whole field
+    assert calls == [None]
+    whole = planner.field(plan.start_node)  # cached by that plan
+    assert whole.target is None and whole.limit is None and calls == [None]
+    for p in (plan, nearer, farther):
+        nodes = whole.path_from_source(p.target_node)
+        assert np.array_equal(p.lattice.positions(nodes), p.lattice_path)
+        assert p.lattice_length == whole.distance(p.target_node)
 
 
 def test_networkx_backend_gives_the_same_plan():

@@ -173,6 +173,10 @@ def test_a_long_vessel_flies_through_lattice_windows(cli, tmp_path):
                              if line.startswith("shortest")])
     arc = np.linalg.norm(np.diff(shortest, axis=0), axis=1).sum()
     assert arc == pytest.approx(out["path_length"], rel=0.01)
+    # The JSON's plan is the run's (its stitched path), not the last window's.
+    assert out["plan"]["length"] == out["path_length"]
+    assert out["plan"]["path_points"] == len(shortest)
+    assert out["plan"]["target"] == out["target"] and out["plan"]["start"] == out["start"]
     assert shortest[0, 2] < 5.0 and shortest[-1, 2] > 1395.0
     assert np.all(np.diff(shortest[:, 2]) > -1.0)  # windows follow one another, no doubling back
 

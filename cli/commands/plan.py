@@ -85,13 +85,14 @@ def plan(
         task = bar.add_task("planning the global path", total=max_steps)
         flying = dict(on_step=lambda k: bar.update(task, completed=k, description="flying"))
         if setup.mode == "window":
-            from planner.horizon.flight import run_windowed
+            from planner.horizon.flight import run_windowed, stitched_result
 
             result, facts = run_windowed(
                 setup.vessel, spec, setup.route, controller, policy, seed=seed,
                 loop=loop, keep_clear=layout_endpoints(spec), on_window=lambda k: bar.update(
                     task, description=f"flying (lattice window {k})"), **flying)
             where = global_summary("window", facts["nodes"], facts["windows"])
+            result = stitched_result(result, facts, spec.start, spec.target)
         else:
             planner = route_planner(loop.known_world(world), setup.corridor, spacing,
                                     np.array([spec.start, spec.target], dtype=float))
@@ -110,19 +111,19 @@ def plan(
     if out_dir is not None:
         from planner.io.outputs import write_run_outputs
 
+        caption = ""
         if setup.mode == "window":
             # Cells were made window by window and let go behind the robot: the files hold
             # the stitched paths and the flight, the pictures the vessel without its cells.
             from planner.geometry.world import World
-            from planner.horizon.flight import stitched_result
 
-            result = stitched_result(result, facts, spec.target)
             world = World.build(setup.vessel)
+            caption = "cells not drawn: made and let go window by window"
             report_error("--out: a run through lattice windows: path.csv holds the stitched "
                          "paths (no guide), and the pictures show the vessel without its "
                          "cells", label="note")
         outputs = write_run_outputs(out_dir, world, result, summary, spec.robot.v_sp,
-                                    movie=movie)
+                                    movie=movie, caption=caption)
     emit({**summary, "outputs": outputs}, as_json, _render)
 
 

@@ -62,7 +62,8 @@ def shortest_path(
     target (up to 12.8 % above the true shortest path); length is the path from the start to
     the target after line-of-sight shortcuts certified against the cells and the wall (exact
     when the straight line is clear). build_seconds is the lattice, query_seconds one Dijkstra
-    with path extraction.
+    with path extraction (the grid backend's stops once the target is settled, the others
+    search every node, so compare their query_seconds with that in mind).
     """
     from planner.evaluation.executors import BACKENDS as EXECUTORS
     from planner.global_planner.planner import GlobalPlanner

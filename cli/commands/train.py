@@ -131,8 +131,9 @@ def _export(snapshot: Path, out_dir: Optional[Path], evaluation: list[str],
         return
     out.print(f"wrote {policy} and {card}", markup=False, soft_wrap=True)
     for row in facts["training_worlds"]:
-        out.print(f"  {row['world']:32s} {row['success']:5.0%}  {row['turn_per_step']:.2f} rad "
-                  f"per step  {row['collisions_per_step']:.2f} collisions per step", markup=False)
+        out.print(f"  {row['world']:32s} {row['success']:5.0%}  {row['steps_per_task']:.1f} "
+                  f"steps per task  {row['turn_per_step']:.2f} rad per step  "
+                  f"{row['collisions_per_step']:.2f} collisions per step", markup=False)
 
 
 class _LearningCurve:

@@ -299,8 +299,18 @@ class Vessel:
         """Whether every point of each row of ``points`` (M, K, 3) lies inside the vessel
         (clearance 0), shape (M,): ``inside(points).all(axis=1)`` to the bit, for a network,
         tree, mesh or volume. Each row stops at its first point outside, testing the points
-        in ``order`` (K,) (likeliest outside first)."""
+        in ``order`` (K,), every index 0..K-1 once (likeliest outside first).
+
+        Raises
+        ------
+        ValueError
+            When ``order`` is not an ordering of the K points.
+        """
         pts = np.ascontiguousarray(points, dtype=float)
+        order = np.asarray(order, dtype=np.int64)
+        if pts.ndim != 3 or not np.array_equal(np.sort(order), np.arange(pts.shape[1])):
+            raise ValueError("rows_inside: points must be (M, K, 3) and order an ordering "
+                             "of their K points")
         out = np.empty(len(pts), dtype=np.bool_)
         if not len(pts):
             return out
@@ -308,8 +318,7 @@ class Vessel:
             return self.inside(pts).all(axis=1)
         # Rows that pass test every point, rows that fail stop early: ~16 points a row.
         with kernels.threads_for(pts.shape[0] * 16):
-            _rows_inside(self.kernel_params(), pts, np.asarray(order, dtype=np.int64), 0.0,
-                         out)
+            _rows_inside(self.kernel_params(), pts, order, 0.0, out)
         return out
 
     # --- sizes --------------------------------------------------------------------------------

@@ -128,6 +128,7 @@ class GlobalPlanner:
         self.memory_budget = memory_budget
         self.vis = Visibility(world)
         self._fields: OrderedDict = OrderedDict()
+        self._stopped: Optional[DistanceField] = None  # plan's last search stopped at a target
         self._guide_fields: OrderedDict = OrderedDict()
         self._guide_weights = None
         self._guide_penalty: Optional[np.ndarray] = None
@@ -217,6 +218,22 @@ class GlobalPlanner:
                 penalty=penalty if np.any(penalty > 0) else None))
         return self._cached(self._guide_fields, key, lambda: distance_field(
             self.lattice, target, "scipy", weights=self.guide_weights(), limit=limit))
+
+    def _start_field(self, source: int, target: int) -> DistanceField:
+        """A field from ``source`` in which ``target`` is settled, for :meth:`plan`.
+
+        Only the path to the target is needed: a grid search that stops once the target is
+        settled gives that path to the bit. It is kept apart from the whole fields (the
+        survey and the re-planner need those) and serves later targets it settled; a target
+        beyond it gets the whole field, cached as usual.
+        """
+        if source in self._fields or self.backend != "grid":
+            return self.field(source)
+        stopped = self._stopped
+        if stopped is not None and stopped.source == source:
+            return stopped if stopped.reachable(target) else self.field(source)
+        self._stopped = distance_field(self.lattice, source, "grid", target=target)
+        return self._stopped
 
     @staticmethod
     def _cached(cache: OrderedDict, key: int, make) -> DistanceField:
@@ -310,14 +327,7 @@ class GlobalPlanner:
         t_snap = self.snap(target, "target")
         s_snap = self.snap(start, "start")
         t0 = time.perf_counter()
-        f = self._fields.get(s_snap.node)
-        if f is None and self.backend == "grid":
-            # Only the path to the target is needed: a search that stops once the target is
-            # settled gives that path to the bit. It is not cached: other callers (the survey,
-            # the re-planner) need whole fields.
-            f = distance_field(self.lattice, s_snap.node, "grid", target=t_snap.node)
-        elif f is None:
-            f = self.field(s_snap.node)
+        f = self._start_field(s_snap.node, t_snap.node)
         if not f.reachable(t_snap.node):
             raise PlanningError(
                 f"target {_fmt(t_snap.point)} cannot be reached from start "

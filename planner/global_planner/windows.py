@@ -76,8 +76,11 @@ class RoutePolyline:
         return np.array([np.interp(s, self.arc, self.points[:, d]) for d in range(3)])
 
     def _nearest(self, point) -> tuple[int, float, np.ndarray]:
-        """(segment k, fraction t along it, the point (3,)) of the route nearest ``point``."""
+        """(segment k, fraction t along it, the point (3,)) of the route nearest ``point``
+        (a route of one point: that point, k = 0, t = 0)."""
         p = np.asarray(point, dtype=float)
+        if len(self.points) == 1:
+            return 0, 0.0, self.points[0].copy()
         a, b = self.points[:-1], self.points[1:]
         d = b - a
         t = np.clip(((p - a) * d).sum(axis=1) / np.maximum((d * d).sum(axis=1), 1e-300), 0, 1)
@@ -88,6 +91,8 @@ class RoutePolyline:
     def arc_of(self, point) -> float:
         """Arc length of the route point nearest ``point`` (3,), a."""
         k, t, _ = self._nearest(point)
+        if len(self.points) == 1:
+            return 0.0
         return float(self.arc[k] + t * (self.arc[k + 1] - self.arc[k]))
 
     def until(self, point) -> np.ndarray:

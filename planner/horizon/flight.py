@@ -10,7 +10,8 @@ window's (static cells only: the blocks it keeps are the same cells).
 
 The path length of the time ratio is the stitched path: each window's smoothed shortest path
 from where the robot entered it to the point of it nearest where the robot left it (the last
-window's to the target). Lengths in a.
+window's to the target; a run that stops short counts its last window's whole path). Lengths
+in a.
 """
 
 from __future__ import annotations
@@ -111,17 +112,22 @@ def run_windowed(vessel, scene, route: RoutePolyline, controller: str = "policy"
                     "path": np.concatenate(pieces), "lattice_path": np.concatenate(lattice_pieces)}
 
 
-def stitched_result(result: RunResult, facts: dict, target) -> RunResult:
-    """``result`` of :func:`run_windowed` as one run toward ``target`` (3,): its plan's
-    shortest and lattice paths and lengths the stitched ones of ``facts``, no guide (each
-    window had its own), and the record's distances to ``target`` rather than to each
-    window's goal. What ``plan --out`` writes and draws for a run through windows."""
+def stitched_result(result: RunResult, facts: dict, start, target) -> RunResult:
+    """``result`` of :func:`run_windowed` as one run from ``start`` to ``target`` (3,) a: its
+    plan's start, target, shortest and lattice paths and lengths the run's (the stitched paths
+    of ``facts``; the lattice length is the windows' lattice lengths prorated to the parts
+    flown, not the arc of the stitched lattice path), no guide (each window had its own), and
+    the record's distances to ``target`` rather than to each window's goal. Lattice size, snaps
+    and notes stay the last window's. What ``plan`` reports, writes and draws for a run
+    through windows; where the run stopped short, the paths end at its last window's goal."""
     plan = dataclasses.replace(result.plan, path=facts["path"],
                                lattice_path=facts["lattice_path"], guide=None,
-                               length=result.path_length, lattice_length=result.lattice_length)
+                               length=result.path_length, lattice_length=result.lattice_length,
+                               start=np.asarray(start, dtype=float).reshape(3),
+                               target=np.asarray(target, dtype=float).reshape(3))
     record = result.record
     if record is not None:
         positions = np.asarray(record.position, dtype=float).reshape(-1, 3)
-        far = np.linalg.norm(positions - np.asarray(target, dtype=float), axis=1)
+        far = np.linalg.norm(positions - plan.target, axis=1)
         record = dataclasses.replace(record, distance=[float(d) for d in far])
     return dataclasses.replace(result, plan=plan, record=record)

@@ -337,8 +337,9 @@ def write_html_view(path: str | Path, world, path_points, trajectory, times, sta
     write_bytes(path, page.encode("utf-8"))
 
 
-def write_run_view(path: str | Path, world, result, title: str = "") -> None:
-    """:func:`write_html_view` for a :class:`~planner.hierarchy.RunResult` (``plan --out``).
+def write_run_view(path: str | Path, world, result, title: str = "", caption: str = "") -> None:
+    """:func:`write_html_view` for a :class:`~planner.hierarchy.RunResult` (``plan --out``);
+    ``caption`` follows the default title, in brackets.
 
     ``world`` is the world at the start; where cells move, the record's cells at every row
     move with the slider.
@@ -351,7 +352,7 @@ def write_run_view(path: str | Path, world, result, title: str = "") -> None:
                     cells_over_time=centers, cell_axes_over_time=axes,
                     title=title or f"{world.vessel.spec.describe()}: {result.controller} "
                     f"controller {'reached' if result.reached else 'did not reach'} the target in "
-                    f"{result.steps} steps")
+                    f"{result.steps} steps" + (f" ({caption})" if caption else ""))
 
 
 def write_survey_view(path: str | Path, world, result, title: str = "") -> None:

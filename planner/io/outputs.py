@@ -94,8 +94,11 @@ def write_glb(path: Path, world, plan, trajectory: np.ndarray) -> None:
 
 
 def write_run_outputs(out_dir: Path, world, result, summary: dict, v_sp: float,
-                      movie: bool = False, picture: bool = True) -> dict[str, str]:
+                      movie: bool = False, picture: bool = True,
+                      caption: str = "") -> dict[str, str]:
     """Write every output of a run into ``out_dir``; returns name → final path.
+
+    ``caption``, if given, is added to the titles of ``plan.png`` and ``view.html``.
 
     ``world`` is the world at the start. Where cells move (the record carries their centres
     and axes per row), ``cells.csv`` (key ``"cells"``) holds them at every control step, the
@@ -123,8 +126,8 @@ def write_run_outputs(out_dir: Path, world, result, summary: dict, v_sp: float,
             write_cells(stage / names["cells"], *moving, world.cells.scales)
         write_glb(stage / names["scene"], world, result.plan, result.record.arrays()["position"])
         if picture:
-            plot_run(world, result, stage / names["picture"], v_sp)
-            write_run_view(stage / names["view"], world, result)
+            plot_run(world, result, stage / names["picture"], v_sp, caption=caption)
+            write_run_view(stage / names["view"], world, result, caption=caption)
         if movie:
             movie_run(world, result, stage / names["movie"])
         (stage / names["summary"]).write_text(

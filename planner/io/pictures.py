@@ -198,8 +198,11 @@ def label_axes(ax) -> None:
         axis.set_major_locator(MaxNLocator(3))
 
 
-def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> None:
+def plot_run(world, result, path: str | Path, v_sp: float, title: str = "",
+             caption: str = "") -> None:
     """The run picture (PNG): 3D route through the vessel, and distance to target vs time.
+
+    ``caption`` (text printed as it is) follows the default title, in brackets.
 
     ``v_sp`` (a/τ) marks the time the shortest path takes at full speed, the lower bound.
     Where cells move, those near the route are drawn at the last step, with faded tracks.
@@ -229,7 +232,8 @@ def plot_run(world, result, path: str | Path, v_sp: float, title: str = "") -> N
     vessel = literal(world.vessel.spec.describe())
     fig.suptitle(title or f"{vessel}: {result.controller} controller "
                  f"{'reached' if result.reached else 'did not reach'} the target"
-                 + (cells_caption(len(world.cells), moving is not None)),
+                 + (cells_caption(len(world.cells), moving is not None))
+                 + (f" ({literal(caption)})" if caption else ""),
                  y=0.98)
     ax2.plot(t, dist, color="tab:green", lw=1.5)
     if result.plan.length > 0 and v_sp > 0:

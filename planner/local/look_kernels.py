@@ -66,7 +66,7 @@ def segments_seen(occupied, ends, fractions, pixel, width, out):
                     hit = (0 <= i < width and 0 <= j < width and 0 <= k < width
                            and occupied[n, (i * width + j) * width + k])
                     occ += weight * (1.0 if hit else 0.0)
-                if occ > 0.5:
+                if not occ <= 0.5:  # a NaN point is not seen, as in numpy's test
                     seen = False
                     break
             out[n, m] = seen
