@@ -11,7 +11,9 @@ Both give :class:`~planner.local.look.Look`'s numpy definitions bit for bit (tes
   first, the larger voxel id first at equal distance, a voxel's predecessor the last settled
   voxel that strictly shortened its distance (the rule of
   :mod:`planner.global_planner.grid_dijkstra`). So the routes, and the sub-goals, are those of
-  the sparse-matrix search it replaces, without building a graph of k · 26 W³ edges per step.
+  the sparse-matrix search it replaces, without building a graph of k · 26 W³ edges per step;
+- :func:`walk_back` reads each route off the predecessors, as the lockstep walk over all
+  robots it replaces did.
 
 Lengths in a; voxel ids are flat ``(i W + j) W + k``.
 """
