@@ -39,6 +39,26 @@ def test_importing_the_package_registers_the_env_without_importing_gymnasium(tmp
     assert done.stdout.strip() == "True"
 
 
+def test_a_classical_flight_never_imports_torch(tmp_path):
+    """greedy and potential fly without torch (its import is ~1.5 s); the policy loads it."""
+    scene = tmp_path / "short.yaml"
+    scene.write_text("vessel: {kind: straight, radius: 12, length: 40}\n"
+                     "rbc: {volume_fraction: 0.05, seed: 1}\n")
+    code = ("import sys\n"
+            "from microbot.main import main\n"
+            f"sys.argv = ['microbot', 'plan', '--vessel', {str(scene)!r}, '--controller', "
+            "sys.argv[1], '--local-detour', 'sensor', '--json']\n"
+            "try:\n    main()\nexcept SystemExit:\n    pass\n"
+            "sys.stderr.write(str('torch' in sys.modules))\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    for controller, loaded in (("greedy", "False"), ("potential", "False"), ("policy", "True")):
+        done = subprocess.run([sys.executable, "-c", code, controller], cwd=tmp_path, env=env,
+                              text=True, capture_output=True, timeout=300)
+        assert done.returncode == 0, done.stderr
+        assert '"reached": true' in done.stdout
+        assert done.stderr.strip().endswith(loaded), (controller, done.stderr)
+
+
 def test_curved_part_boxes_hold_the_lumen_and_less_than_its_box(rng):
     v = Vessel(CURVED)
     lo, hi = v.bounds()

@@ -31,10 +31,11 @@ def _worker_init() -> None:
     if "numba" not in sys.modules:
         os.environ["NUMBA_NUM_THREADS"] = "1"
     import numba
-    import torch
+
+    from planner.util.threads import one_torch_thread
 
     numba.set_num_threads(1)
-    torch.set_num_threads(1)
+    one_torch_thread()
 
 
 def _call(fn: Callable, item: Any) -> Any:

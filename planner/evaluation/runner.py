@@ -16,6 +16,7 @@ from planner.evaluation.suites import Case, group_of, keep_clear, motion_stats, 
 from planner.geometry.world import World
 from planner.global_planner.planner import GlobalPlanner
 from planner.hierarchy import LoopConfig, RunResult, run_hierarchical
+from planner.util.threads import one_torch_thread
 
 #: The documented columns of runs.csv, in their order (docs/method.md §9): the case and the
 #: controller, the run's results, and what it flew with (global map to flow knowledge). New
@@ -94,9 +95,7 @@ def fly_case(case: Case, controllers: tuple[str, ...], loop: LoopConfig,
     """The case's world and one :class:`~planner.hierarchy.RunResult` per controller flown
     under ``loop`` (:func:`case_loop`; its ``spacing`` is the lattice's), with its
     step-by-step record when ``record``."""
-    import torch
-
-    torch.set_num_threads(1)
+    one_torch_thread()
     spacing = loop.spacing
     world = World.from_scene(case.scene, keep_clear=keep_clear(case))
     planner = GlobalPlanner.build(loop.known_world(world), spacing,

@@ -16,6 +16,7 @@ import numpy as np
 
 from planner.config import SceneSpec
 from planner.evaluation.executors import run_jobs
+from planner.util.threads import one_torch_thread
 
 
 # =============================================================================================
@@ -113,13 +114,11 @@ class SurveyJob:
 
 def survey_job(job: SurveyJob) -> dict:
     """The survey summary (``SurveyResult.summary()``) of one seed."""
-    import torch
-
     from planner.evaluation.runner import cached_policy
     from planner.geometry.world import World
     from planner.survey import run_survey
 
-    torch.set_num_threads(1)
+    one_torch_thread()
     world = World.from_scene(job.scene)
     policy = cached_policy(job.model) if job.controller == "policy" else None
     result = run_survey(world, job.scene, job.controller, policy, seed=job.seed,

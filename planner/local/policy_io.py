@@ -30,18 +30,20 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
-
-import torch
+from typing import TYPE_CHECKING, Any
 
 from planner.errors import MicrobotError, ModelError
 from planner.util.resources import default_policy_path
-from planner.local.networks import Actor, NetworkConfig
+from planner.local.network_config import NetworkConfig
 from planner.local.repulsion import PotentialGains
 from planner.local.stages import BASE_LAWS, Stages
 
 FORMAT = "microbot-policy"
 DEFAULT_MODEL = default_policy_path()
+
+
+if TYPE_CHECKING:  # torch and the network load with a policy file, not with this module
+    from planner.local.networks import Actor
 
 
 @dataclass
@@ -226,7 +228,7 @@ def _load_checkpoint(path: Path, expect: NetworkConfig | None) -> Policy:
     try:
         with warnings.catch_warnings():  # a refused payload is our message, not torch's
             warnings.simplefilter("ignore")
-            ckpt = torch.load(path, map_location="cpu", weights_only=True)
+            ckpt = torch_load(path)
     except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, OSError) as exc:
         first = str(exc).strip().splitlines()[0][:100] if str(exc).strip() else type(exc).__name__
         raise ModelError(
@@ -274,8 +276,18 @@ def checkpoint_network(ckpt: dict[str, Any], source: str = "checkpoint") -> Netw
     return NetworkConfig.from_dict(flat, source)
 
 
+def torch_load(path: Path) -> dict:
+    """``torch.load`` of plain weights only (``weights_only=True``: a file that would run code
+    is refused), onto the CPU."""
+    import torch  # only here and for a network: classical controllers never import torch
+
+    return torch.load(path, map_location="cpu", weights_only=True)
+
+
 def _build_actor(path: Path, cfg: NetworkConfig, tensors: dict,
                  expect: NetworkConfig | None) -> Actor:
+    from planner.local.networks import Actor
+
     if expect is not None and cfg != expect:
         diffs = [
             f"{k} {getattr(cfg, k)} (expected {getattr(expect, k)})"

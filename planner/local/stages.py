@@ -28,13 +28,16 @@ action, and numpy callers use it through :meth:`Stages.actions`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from planner.local.look import Look
 from planner.local.repulsion import PotentialGains, push_table
 from planner.local.steering import turn_toward
+
+if TYPE_CHECKING:  # torch is imported where a network runs (classical runs never need it)
+    import torch
 
 #: Steering laws a stage (b) may use as its base: ``none`` only for a learned policy (the SI's
 #: plain actor, its network everywhere).
@@ -73,6 +76,8 @@ def compose(pre: torch.Tensor, base: torch.Tensor, plain: torch.Tensor,
     the proxy, ``blocked`` (B,) bool. With a base law: ``clip_disk(base + bound · tanh(pre))``
     where blocked, ``plain`` elsewhere; without (the SI's plain actor): ``tanh(pre)``.
     """
+    import torch  # torch only where a network runs: the classical controllers never import it
+
     if not has_base:
         return torch.tanh(pre)
     total = base + bound * torch.tanh(pre)
@@ -96,6 +101,8 @@ class StageInputs:
 
     def tensors(self, device) -> tuple[torch.Tensor, ...]:
         """(subgoals, base, plain, blocked) as tensors on ``device``."""
+        import torch
+
         return (torch.as_tensor(self.subgoals, device=device),
                 torch.as_tensor(self.base, device=device),
                 torch.as_tensor(self.plain, device=device),
@@ -182,6 +189,8 @@ class Stages:
         out = s.plain.astype(np.float64)
         rows = np.ones(len(out), dtype=bool) if not has_base else s.blocked
         if rows.any():  # the network runs only where its output is used
+            import torch
+
             with torch.inference_mode():
                 net = self.actor.eval()
                 device = next(net.parameters()).device
