@@ -133,11 +133,29 @@ def test_overlaps_near_is_overlaps_any(rng):
     assert 0 < sum(answers) < len(answers)
 
 
+def _reference_occupancy(look, occupied, local):
+    """The image's occupancy at image-frame points (N, ..., 3), trilinear between voxel
+    centres, voxels outside the image free: stage (a)'s definition, in numpy."""
+    w = look.width
+    g = local / look.pixel + (w - 1) // 2
+    base = np.floor(g).astype(np.int64)
+    frac = g - base
+    rows = np.arange(len(occupied)).reshape((-1,) + (1,) * (local.ndim - 2))
+    occ = np.zeros(local.shape[:-1])
+    for corner in np.ndindex(2, 2, 2):
+        ijk = base + np.array(corner)
+        inside = np.all((ijk >= 0) & (ijk < w), axis=-1)
+        flat = (ijk[..., 0] * w + ijk[..., 1]) * w + ijk[..., 2]
+        weight = np.prod(np.where(np.array(corner, dtype=bool), frac, 1.0 - frac), axis=-1)
+        occ += weight * (inside & occupied[rows, np.where(inside, flat, 0)])
+    return occ
+
+
 def _reference_seen(look, free, ends):
     """Look's segment test as numpy defines it (its occupancy at every sample point)."""
     pts = ends[:, :, None, :] * look.fractions[None, None, :, None]
     with np.errstate(invalid="ignore"):  # a NaN point cast to a voxel index
-        return (look.occupancy(~free, pts) <= 0.5).all(axis=-1)
+        return (_reference_occupancy(look, ~free, pts) <= 0.5).all(axis=-1)
 
 
 def _reference_way(look, free):

@@ -25,73 +25,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-#: What scipy writes in the predecessor array for "no predecessor".
-NO_PREDECESSOR = -9999
+# The indexed 4-ary heap and scipy's order live in planner.util.indexed_heap (stage (a)'s voxel
+# Dijkstra uses them too); the names are re-exported for this package's other kernels.
+from planner.util.indexed_heap import (ARITY, NO_PREDECESSOR, SETTLED,  # noqa: F401
+                                       UNSEEN, sift_down, sift_up)
+
 #: Bytes per node a search allocates: distance (8), predecessor (4), heap entry (8 + 4) and
 #: the node's position in the heap (4).
 SEARCH_BYTES_PER_NODE = 28
-
-#: Heap positions of nodes not in the heap / already settled.
-UNSEEN = -1
-SETTLED = -2
-
-
-#: Children per heap node: a 4-ary heap is shallower than a binary one (fewer cache misses
-#: on the way down) and its four children sit side by side.
-ARITY = 4
-
-
-# --- the indexed 4-ary heap ----------------------------------------------------------------
-# Three arrays: ``hkey`` (float64) and ``hid`` (int32) hold the entries (distance, node) in
-# heap order, ``pos`` (int32, one per node) a node's slot in them, or UNSEEN / SETTLED.
-
-
-@njit(cache=True, inline="always")
-def _before(key_a, id_a, key_b, id_b):
-    """Whether entry a leaves the queue before entry b: nearer first, and at equal distance
-    the larger id first (scipy's order: a max-heap of (-distance, id) pairs)."""
-    return key_a < key_b or (key_a == key_b and id_a > id_b)
-
-
-@njit(cache=True, inline="always")
-def _sift_up(hkey, hid, pos, at, key, node):
-    """Put the entry (``key``, ``node``) at slot ``at`` or above: a push (``at`` = the new
-    last slot) or a decrease-key (``at`` = ``pos[node]``)."""
-    while at > 0:
-        up = (at - 1) // ARITY
-        if not _before(key, node, hkey[up], hid[up]):
-            break
-        hkey[at] = hkey[up]
-        hid[at] = hid[up]
-        pos[hid[at]] = at
-        at = up
-    hkey[at] = key
-    hid[at] = node
-    pos[node] = at
-
-
-@njit(cache=True, inline="always")
-def _sift_down(hkey, hid, pos, size, at, key, node):
-    """Put the entry (``key``, ``node``) at slot ``at`` or below, in a heap of ``size``
-    entries: a pop moves the last entry down from the root."""
-    while True:
-        first = ARITY * at + 1
-        if first >= size:
-            break
-        best = first
-        last = min(first + ARITY, size)
-        for c in range(first + 1, last):
-            if _before(hkey[c], hid[c], hkey[best], hid[best]):
-                best = c
-        if not _before(hkey[best], hid[best], key, node):
-            break
-        hkey[at] = hkey[best]
-        hid[at] = hid[best]
-        pos[hid[at]] = at
-        at = best
-    hkey[at] = key
-    hid[at] = node
-    pos[node] = at
 
 
 @njit(cache=True)
@@ -144,7 +85,7 @@ def grid_dijkstra(cells, ids_flat, jumps, lengths, source, limit, target, penalt
         v = hid[0]
         size -= 1
         if size > 0:
-            _sift_down(hkey, hid, pos, size, 0, hkey[size], hid[size])
+            sift_down(hkey, hid, pos, size, 0, hkey[size], hid[size])
         pos[v] = SETTLED
         if v == target:
             break
@@ -164,9 +105,9 @@ def grid_dijkstra(cells, ids_flat, jumps, lengths, source, limit, target, penalt
                 pred[u] = v
                 if pos[u] == UNSEEN:
                     size += 1
-                    _sift_up(hkey, hid, pos, size - 1, nv, u)
+                    sift_up(hkey, hid, pos, size - 1, nv, u)
                 else:
-                    _sift_up(hkey, hid, pos, pos[u], nv, u)
+                    sift_up(hkey, hid, pos, pos[u], nv, u)
     if target >= 0:
         # Stopped at the target: nodes not settled have no final distance yet.
         for u in range(n):

@@ -27,7 +27,7 @@ looks again, with no world at hand. For every robot it
    graph), so the robot flies the route's first leg as straight as the image allows. Without the detour the sub-goal is the proxy.
 
 Both the segment test and the Dijkstra run compiled (:mod:`planner.local.look_kernels`), with
-the answers of the numpy definition of :meth:`Look.occupancy` and of scipy's Dijkstra.
+the answers of the numpy and scipy code they replaced (kept in the tests as references).
 
 "Sees" is at the image's resolution: a segment whose voxels are all free may still graze an
 inflated cell between voxel centres; the steering law bends round that. Segments are sampled
@@ -78,37 +78,6 @@ class Look:
         # Points along a segment, as fractions of it: ≥ 4 per voxel edge of the longest one.
         self.fractions = np.linspace(0.0, 1.0, int(np.ceil(4 * self.reach / self.pixel)) + 1)
 
-    def occupancy(self, occupied: np.ndarray, local: np.ndarray) -> np.ndarray:
-        """The image's occupancy at image-frame points, trilinear between voxel centres.
-
-        Parameters
-        ----------
-        occupied : ndarray of bool, shape (N, W³)
-        local : ndarray, shape (N, ..., 3)
-            Points in each robot's image frame, a.
-
-        Returns
-        -------
-        ndarray, shape (N, ...)
-            In [0, 1]; outside the image the voxels count as free. At a voxel centre it is
-            the voxel itself, so a segment along an image axis is judged voxel by voxel; an
-            oblique one by the voxels round each of its points, not by the nearest alone (a
-            voxel whose centre lies up to half a diagonal off the segment).
-        """
-        w = self.width
-        g = local / self.pixel + (w - 1) // 2
-        base = np.floor(g).astype(np.int64)
-        frac = g - base
-        rows = np.arange(len(occupied)).reshape((-1,) + (1,) * (local.ndim - 2))
-        occ = np.zeros(local.shape[:-1])
-        for corner in np.ndindex(2, 2, 2):
-            ijk = base + np.array(corner)
-            inside = np.all((ijk >= 0) & (ijk < w), axis=-1)
-            flat = (ijk[..., 0] * w + ijk[..., 1]) * w + ijk[..., 2]
-            weight = np.prod(np.where(np.array(corner, dtype=bool), frac, 1.0 - frac), axis=-1)
-            occ += weight * (inside & occupied[rows, np.where(inside, flat, 0)])
-        return occ
-
     def seen(self, free: np.ndarray, ends: np.ndarray) -> np.ndarray:
         """Whether the straight segments from the robot to image-frame points are free.
 
@@ -121,13 +90,15 @@ class Look:
         Returns
         -------
         ndarray of bool, shape (N, M)
-            No point of a segment (sampled at a quarter voxel) has an :meth:`occupancy` above
-            one half.
+            No point of a segment (sampled at a quarter voxel) has an occupancy above one
+            half: the image's occupancy trilinear between voxel centres, outside the image
+            the voxels counted free. At a voxel centre it is the voxel itself, so a segment
+            along an image axis is judged voxel by voxel; an oblique one by the voxels round
+            each of its points, not by the nearest alone (a voxel whose centre lies up to
+            half a diagonal off the segment).
         """
         ends = np.ascontiguousarray(ends, dtype=np.float64)
         out = np.empty(ends.shape[:2], dtype=np.bool_)
-        # (self.occupancy(~free, ends[:, :, None] * fractions[:, None]) <= 0.5).all(-1),
-        # compiled: it stops at a segment's first point above one half.
         segments_seen(np.ascontiguousarray(~free), ends, self.fractions, self.pixel,
                       self.width, out)
         return out

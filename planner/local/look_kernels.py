@@ -1,16 +1,17 @@
 """Compiled halves of stage (a) (:class:`planner.local.look.Look`): the segment test and the
 Dijkstra over an image's free voxels, one robot after another.
 
-Both give :class:`~planner.local.look.Look`'s numpy definitions bit for bit (tested):
+Both give the answers of the numpy and scipy code they replaced bit for bit (tested):
 
-- :func:`segments_seen` is ``(Look.occupancy(~free, points) <= 0.5).all(axis=-1)`` over the
-  sample points of each segment, the same products and sums in the same order, but it stops
+- :func:`segments_seen` is the trilinear occupancy of the image at each sample point of a
+  segment compared with one half, the same products and sums in the same order as the numpy
+  definition (``tests/test_fast_paths.py``), but it stops
   at a segment's first point above one half and never builds the (N, M, F, 3) point array;
 - :func:`voxel_dijkstra` settles voxels in the order of scipy.sparse.csgraph's ``dijkstra``
   on the graph of free voxels (26 neighbours, an edge where both ends are free): nearest
   first, the larger voxel id first at equal distance, a voxel's predecessor the last settled
-  voxel that strictly shortened its distance (the rule of
-  :mod:`planner.global_planner.grid_dijkstra`). So the routes, and the sub-goals, are those of
+  voxel that strictly shortened its distance (the lattice's Dijkstra's heap,
+  :mod:`planner.util.indexed_heap`). So the routes, and the sub-goals, are those of
   the sparse-matrix search it replaces, without building a graph of k · 26 W³ edges per step;
 - :func:`walk_back` reads each route off the predecessors, as the lockstep walk over all
   robots it replaces did.
@@ -25,8 +26,7 @@ import math
 import numpy as np
 from numba import njit
 
-#: Predecessor of the source and of voxels not reached (scipy's value).
-NO_PREDECESSOR = -9999
+from planner.util.indexed_heap import NO_PREDECESSOR, SETTLED, UNSEEN, sift_down, sift_up
 
 
 @njit(cache=True)
@@ -74,12 +74,6 @@ def segments_seen(occupied, ends, fractions, pixel, width, out):
             out[n, m] = seen
 
 
-@njit(cache=True, inline="always")
-def _before(key_a, id_a, key_b, id_b):
-    """Entry a leaves the queue before entry b: nearer first, the larger id at equal keys."""
-    return key_a < key_b or (key_a == key_b and id_a > id_b)
-
-
 @njit(cache=True)
 def voxel_dijkstra(free, source, width, offsets, lengths, way, pred):
     """Shortest ways from voxel ``source`` over each image's free voxels.
@@ -100,40 +94,25 @@ def voxel_dijkstra(free, source, width, offsets, lengths, way, pred):
         Out: predecessor voxel, :data:`NO_PREDECESSOR` at the source and where not reached.
     """
     n_vox = width * width * width
-    # A binary heap with lazy deletion: (key, id) entries, stale ones skipped when popped.
-    hkey = np.empty(27 * n_vox)
-    hid = np.empty(27 * n_vox, dtype=np.int64)
-    done = np.empty(n_vox, dtype=np.bool_)
+    hkey = np.empty(n_vox)
+    hid = np.empty(n_vox, dtype=np.int32)
+    pos = np.empty(n_vox, dtype=np.int32)
     for r in range(free.shape[0]):
         for v in range(n_vox):
             way[r, v] = np.inf
             pred[r, v] = NO_PREDECESSOR
-            done[v] = False
+            pos[v] = UNSEEN
         way[r, source] = 0.0
         hkey[0] = 0.0
         hid[0] = source
+        pos[source] = 0
         size = 1
         while size > 0:
-            key, v = hkey[0], hid[0]
+            v = hid[0]
             size -= 1
-            if size > 0:  # the last entry sifts down from the root
-                lk, li = hkey[size], hid[size]
-                at = 0
-                while True:
-                    child = 2 * at + 1
-                    if child >= size:
-                        break
-                    if child + 1 < size and _before(hkey[child + 1], hid[child + 1],
-                                                    hkey[child], hid[child]):
-                        child += 1
-                    if not _before(hkey[child], hid[child], lk, li):
-                        break
-                    hkey[at], hid[at] = hkey[child], hid[child]
-                    at = child
-                hkey[at], hid[at] = lk, li
-            if done[v] or key > way[r, v]:
-                continue
-            done[v] = True
+            if size > 0:
+                sift_down(hkey, hid, pos, size, 0, hkey[size], hid[size])
+            pos[v] = SETTLED
             if not free[r, v]:
                 continue  # no edge leaves an occupied voxel
             vi, vj, vk = v // (width * width), (v // width) % width, v % width
@@ -142,21 +121,17 @@ def voxel_dijkstra(free, source, width, offsets, lengths, way, pred):
                 if not (0 <= i < width and 0 <= j < width and 0 <= k < width):
                     continue
                 u = (i * width + j) * width + k
-                if not free[r, u] or done[u]:
+                if not free[r, u] or pos[u] == SETTLED:
                     continue
-                nv = key + lengths[o]
+                nv = way[r, v] + lengths[o]
                 if way[r, u] > nv:
                     way[r, u] = nv
                     pred[r, u] = v
-                    at = size
-                    size += 1
-                    while at > 0:  # sift the new entry up
-                        up = (at - 1) // 2
-                        if not _before(nv, u, hkey[up], hid[up]):
-                            break
-                        hkey[at], hid[at] = hkey[up], hid[up]
-                        at = up
-                    hkey[at], hid[at] = nv, u
+                    if pos[u] == UNSEEN:
+                        size += 1
+                        sift_up(hkey, hid, pos, size - 1, nv, u)
+                    else:
+                        sift_up(hkey, hid, pos, pos[u], nv, u)
 
 
 @njit(cache=True)
