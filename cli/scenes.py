@@ -117,11 +117,11 @@ def build_for_route(spec: SceneSpec, as_json: bool = False, mode: str = "auto") 
     """
     from microbot.common import fail, progress
     from planner.geometry.vessel import Vessel
-    from planner.global_planner.corridor import (Corridor, corridor_boxes, network_route,
-                                                 prepare_corridor)
+    from planner.global_planner.corridor import (MODES, Corridor, corridor_boxes,
+                                                 network_route, prepare_corridor)
     from planner.global_planner.windows import axis_route, choose_mode, network_polyline
 
-    if mode not in ("auto", "full", "corridor", "window"):
+    if mode not in ("auto", *MODES):
         fail(f"--global-mode: expected auto, full, corridor or window (got {mode!r})")
     vessel = Vessel(spec.vessel)
     start = np.asarray(spec.start, dtype=float)
@@ -143,9 +143,11 @@ def build_for_route(spec: SceneSpec, as_json: bool = False, mode: str = "auto") 
              "this scene lists its cells (rbc.cells or rbc.file)")
     if mode == "window" or (mode == "auto" and chosen == "window"):
         if chosen != "window":
-            route = (axis_route(vessel, start, target) if vessel.has_axis else
-                     network_polyline(vessel, network_route(vessel, start, target).edges,
-                                      start, target))
+            if vessel.has_axis:
+                route = axis_route(vessel, start, target)
+            else:  # the network's route: choose_mode's where it chose a corridor
+                graph = route if chosen == "corridor" else network_route(vessel, start, target)
+                route = network_polyline(vessel, graph.edges, start, target)
         return RouteSetup("window", vessel, None, route=route)
     if chosen == "full":  # a corridor asked for on a vessel that fits whole
         world = build_world(spec, as_json, vessel)

@@ -28,18 +28,13 @@ MAX_GENERATIONS = 16
 MURRAY_RATIO = 2.0 ** (-1.0 / 3.0)
 
 
-def perpendicular_basis(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors (e1, e2) with (e1, e2, d) right-handed and orthonormal; d unit (3,).
+def perpendicular_bases(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For every unit row of ``d`` (M, 3), two unit vectors (e1, e2) with (e1, e2, d)
+    right-handed and orthonormal: two (M, 3) arrays.
 
     e1 is built from the world axis least aligned with d, so the basis is the same on every
     machine (for d = +z: e1 = +x, e2 = +y).
     """
-    e1, e2 = perpendicular_bases(np.asarray(d, dtype=float).reshape(1, 3))
-    return e1[0], e2[0]
-
-
-def perpendicular_bases(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`perpendicular_basis` of every row of ``d`` (M, 3): two (M, 3) arrays."""
     helper = np.zeros_like(d)
     helper[np.arange(len(d)), np.argmin(np.abs(d), axis=1)] = 1.0
     e1 = helper - (helper * d).sum(axis=1, keepdims=True) * d

@@ -252,7 +252,7 @@ def _pull(w, c, pts, clr, bad, cap, slope, patience, eta, max_steps):
         misses = 0
         for j in range(a + 1, n):
             if not (j == a + 1 and bad[a]):  # an unrepaired edge is kept only if nothing
-                # certified jumps it (then smooth_path raises)
+                # certified jumps it (then smooth_path keeps and counts it)
                 if segment_clear(w, c, pts[a], pts[j], _margin(cap, run), slope, eta,
                                  max_steps):
                     best = j
@@ -442,8 +442,9 @@ class Smoothed:
     length : float
         Polyline length, a.
     unverified : int
-        Segments that could not be certified clear: always 0 (an edge that cannot be rerouted
-        raises instead); kept for the callers that report it.
+        Segments that could not be certified clear: lattice edges through a pinch that no
+        fine-grid reroute gets round, kept and counted (the plan's notes and a warning say
+        so).
     """
 
     points: np.ndarray

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.errors import PlanningError
-from planner.geometry.blocks import at_scale, block_cells, blocks_meeting, join_cells
+from planner.geometry.blocks import (at_scale, block_cells, blocks_meeting, cells_in_blocks,
+                                     join_cells)
 from planner.geometry.rbc import Cells
 from planner.geometry.world import World
 from planner.global_planner.corridor import (CELL_REACH, LATTICE_BUDGET, corridor_fits,
@@ -38,7 +39,8 @@ WINDOW_BACK = 24.0
 TUBE_HALF_WIDTH = 16.0
 #: Distance to a window's goal at which the next window takes over, a.
 HANDOFF = 60.0
-#: Longest piece of the route boxed on its own, a.
+#: Longest piece of the route boxed on its own, a (the corridor's PIECE_LENGTH is the
+#: shortest piece of a segment, which its radius may lengthen).
 PIECE = 16.0
 
 
@@ -269,9 +271,7 @@ def target_world(vessel, rbc, target, keep_clear: np.ndarray) -> World:
     that covers it has its centre within its 8.4 a reach)."""
     p = np.asarray(target, dtype=float)
     blocks = blocks_meeting(np.stack([p, p])[None], 10.0)
-    cells = [block_cells(vessel, rbc, b, keep_clear)[0] for b in blocks] \
-        if rbc.volume_fraction > 0 else []
-    return World.build(vessel, join_cells(cells))
+    return World.build(vessel, cells_in_blocks(vessel, rbc, blocks, keep_clear).cells)
 
 
 def choose_mode(vessel, rbc, start, target, spacing: float = 1.0):
