@@ -188,7 +188,14 @@ def parse_edges(raw: Any, nodes: tuple, key: str = "vessel.edges") -> tuple[tupl
 
 def check_network(nodes: tuple, edges: tuple, key: str = "vessel",
                   thin_ok: bool = False) -> NetworkArrays:
-    """Check a parsed network and resolve its edge radii.
+    """Check a parsed network and resolve its edge radii: :func:`check_network_arrays` of
+    :func:`network_arrays`."""
+    return check_network_arrays(network_arrays(nodes, edges), key, thin_ok)
+
+
+def check_network_arrays(arrays: NetworkArrays, key: str = "vessel",
+                         thin_ok: bool = False) -> NetworkArrays:
+    """Check a network's arrays (read only); returns them.
 
     ``thin_ok`` lets edges be as thin as the robot or thinner (a Murray tree's last
     generations: no robot centre fits there, which matters only for an endpoint placed there).
@@ -202,7 +209,6 @@ def check_network(nodes: tuple, edges: tuple, key: str = "vessel",
         connected or has fewer than two open ends. Edges may overlap anywhere (the lumen is
         their union), even over an open end (see :func:`covered_open_ends`).
     """
-    arrays = network_arrays(nodes, edges)
     pts, radii = arrays.nodes[:, :3], arrays.radii
     i, j = arrays.edges[:, 0], arrays.edges[:, 1]
     length = np.sqrt(((pts[j] - pts[i]) ** 2).sum(axis=1))

@@ -11,9 +11,10 @@ from typing import Any, Optional
 
 from planner.config.centreline_file import read_centreline_file
 from planner.config.mesh_file import read_vessel_mesh
-from planner.config.network_graph import check_network, parse_edges, parse_nodes
+from planner.config.network_graph import (check_network, check_network_arrays, parse_edges,
+                                          parse_nodes)
 from planner.config.specs import ROBOT_RADIUS, VESSEL_KEYS, VesselKind, VesselSpec
-from planner.config.tree import MAX_GENERATIONS, MURRAY_RATIO, tree_network
+from planner.config.tree import MAX_GENERATIONS, MURRAY_RATIO
 from planner.config.volume_file import read_volume
 from planner.errors import SceneError
 
@@ -123,9 +124,8 @@ def _resolve_tree(spec: VesselSpec) -> VesselSpec:
                 f"inside their parent's junction sphere (radius {parent_radius:g} a); raise "
                 "length_ratio or root_length"
             )
-    nodes, edges = tree_network(spec)
-    try:
-        check_network(nodes, edges, key="tree", thin_ok=True)
+    try:  # the spec's own arrays (cached): the tree is grown once for the check and the vessel
+        check_network_arrays(spec.network_arrays(), key="tree", thin_ok=True)
     except SceneError as exc:  # an invalid network grown from these keys: say which made it
         raise SceneError(f"vessel.generations: the tree these keys grow is not a valid vessel "
                          f"({str(exc).partition(': ')[2]})") from None
