@@ -105,7 +105,8 @@ class RouteSetup(NamedTuple):
     route: object = None
 
 
-def build_for_route(spec: SceneSpec, as_json: bool = False, mode: str = "auto") -> RouteSetup:
+def build_for_route(spec: SceneSpec, as_json: bool = False, mode: str = "auto",
+                    spacing: float = 1.0) -> RouteSetup:
     """Set up the global layer for a flight or a shortest path from ``spec.start`` to
     ``spec.target`` (docs/method.md §6).
 
@@ -113,7 +114,8 @@ def build_for_route(spec: SceneSpec, as_json: bool = False, mode: str = "auto") 
     (:func:`planner.global_planner.windows.choose_mode`); ``full``, ``corridor`` and
     ``window`` force one, so the modes can be compared on a vessel that fits whole (a forced
     corridor keeps the whole vessel's cells; a window always makes its cells per block).
-    Moving cells are refused at scale.
+    Moving cells are refused at scale. ``spacing`` is the lattice's h, a: whether a route's
+    corridor fits the memory budget depends on it.
     """
     from microbot.common import fail, progress
     from planner.geometry.vessel import Vessel
@@ -131,7 +133,7 @@ def build_for_route(spec: SceneSpec, as_json: bool = False, mode: str = "auto") 
         kinds = "a network or tree" if mode == "corridor" else "a network, tree or single"
         fail(f"--global-mode {mode}: needs {kinds} vessel (a route over its graph or axis); "
              f"this one is {spec.vessel.kind}")
-    chosen, route = choose_mode(vessel, spec.rbc, start, target)
+    chosen, route = choose_mode(vessel, spec.rbc, start, target, spacing)
     if mode == "full" or (mode == "auto" and chosen == "full"):
         return RouteSetup("full", vessel, build_world(spec, as_json, vessel))
     if spec.rbc.motion.kind != "static" and (chosen != "full" or mode == "window"):

@@ -71,7 +71,7 @@ def plan(
         from planner.local.policy_io import load_policy
 
         policy = load_policy(model)  # before any slow work: a bad model fails fast
-    setup = build_for_route(spec, as_json, global_mode)
+    setup = build_for_route(spec, as_json, global_mode, spacing)
     world = setup.world
     if world is None:  # windows: check the target among its own blocks' cells, before flying
         from planner.global_planner.windows import target_world

@@ -122,7 +122,7 @@ def shortest_path(
 
     setup = None
     if pairs is None:  # one route: at scale, the lattice and cells follow it
-        setup = build_for_route(spec, as_json, global_mode)
+        setup = build_for_route(spec, as_json, global_mode, spacing)
         if setup.mode == "window":
             fail("shortest-path: this route needs lattice windows (a single vessel at scale, "
                  "docs/method.md §6), which only a flight builds; use `microbot plan`")
