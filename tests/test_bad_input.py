@@ -130,3 +130,14 @@ def test_bad_input_exits_2(files, template, words, tmp_path, monkeypatch):
     assert res.stdout == ""
     assert len(res.stderr.strip().splitlines()) == 1, res.stderr
     assert not files["unwritable"].parent.is_dir()
+
+
+@pytest.mark.parametrize("scene,key", [
+    ({"vessel": {"kind": "mesh", "file": "\x00"}}, "vessel.file"),
+    ({"vessel": {"kind": "straight"}, "rbc": {"file": "a\x00b"}}, "rbc.file"),
+])
+def test_a_file_name_with_a_nul_is_a_clear_error(scene, key, tmp_path):
+    path = tmp_path / "scene.yaml"
+    path.write_text(yaml.safe_dump(scene))
+    res = CliRunner().invoke(app, ["scene", "--vessel", str(path), "--json"])
+    assert res.exit_code == 2 and f"{key}: a file name cannot contain a NUL" in res.stderr

@@ -275,6 +275,8 @@ def _listed_cells(records: list, key: str) -> tuple[CellSpec, ...]:
 def _cells_from_file(name: str, base: Optional[Path]) -> tuple[CellSpec, ...]:
     """The cells of ``rbc.file``: a JSON list of records, or an object with an ``rbcs`` list
     (the output of ``microbot scene --json``). A relative name is relative to ``base``."""
+    if "\x00" in str(name):  # the OS takes no such name (Python raises ValueError)
+        raise SceneError("rbc.file: a file name cannot contain a NUL character")
     path = Path(name)
     if not path.is_absolute() and base is not None:
         path = base / path

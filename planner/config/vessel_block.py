@@ -134,6 +134,8 @@ def _resolve_tree(spec: VesselSpec) -> VesselSpec:
 
 def _vessel_path(given: dict, base: Optional[Path]) -> Path:
     """``vessel.file`` as an absolute path, relative to the scene file's folder."""
+    if "\x00" in str(given["file"]):  # the OS takes no such name (Python raises ValueError)
+        raise SceneError("vessel.file: a file name cannot contain a NUL character")
     path = Path(given["file"])
     try:
         path = path.expanduser()
